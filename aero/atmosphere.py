@@ -1,0 +1,83 @@
+"""U.S. Standard Atmosphere 1976, from the `ambiance` package, tabulated for the step callback.
+
+Source: `ambiance` 1.3.1 (ICAO 1993, identical to USSA76 below 32 km). Altitude is *geometric*
+height above mean sea level, in metres; `ambiance` converts to geopotential height internally.
+At 15,000 ft (4572 m) the density is 0.77109 kg/m^3 (USSA76, geometric altitude); see
+`../shared/research/physics-data.md` §8.
+
+The callback needs density and speed of sound about 10^5 times per run, and one `ambiance` call
+costs tens of microseconds, so the profile is tabulated once on a uniform grid and linearly
+interpolated with scalar arithmetic. On a 1 m grid the interpolation error is below 1e-8
+relative (the density's curvature scale is the 8 km scale height).
+"""
+
+from __future__ import annotations
+
+import math
+
+import ambiance
+import numpy as np
+
+#: Lowest and highest geometric altitudes ambiance accepts (m).
+ALTITUDE_MIN_M = -5000.0
+ALTITUDE_MAX_M = 80000.0
+
+
+class Atmosphere:
+  """Density and speed of sound against geometric altitude.
+
+  Args:
+    z_min_m: lowest altitude of the table (m).
+    z_max_m: highest altitude of the table (m).
+    step_m: grid spacing (m).
+  """
+
+  def __init__(self, z_min_m: float = -1000.0, z_max_m: float = 30000.0, step_m: float = 1.0):
+    if not ALTITUDE_MIN_M <= z_min_m < z_max_m <= ALTITUDE_MAX_M:
+      raise ValueError(f"atmosphere table [{z_min_m}, {z_max_m}] m outside ambiance's range")
+    n = int(math.ceil((z_max_m - z_min_m) / step_m)) + 1
+    z = z_min_m + step_m * np.arange(n)
+    atm = ambiance.Atmosphere(z)
+    self.z_min = float(z_min_m)
+    self.step = float(step_m)
+    self.n = n
+    self._rho = atm.density.tolist()
+    self._a = atm.speed_of_sound.tolist()
+
+  def _index(self, z: float) -> tuple[int, float]:
+    s = (z - self.z_min) / self.step
+    if not 0.0 <= s <= self.n - 1:
+      raise ValueError(
+          f"altitude {z:.1f} m is outside the atmosphere table "
+          f"[{self.z_min:.0f}, {self.z_min + (self.n - 1) * self.step:.0f}] m")
+    i = min(int(s), self.n - 2)
+    return i, s - i
+
+  def density(self, z: float) -> float:
+    """Air density (kg/m^3) at geometric altitude z (m)."""
+    i, f = self._index(z)
+    r = self._rho
+    return r[i] + f * (r[i + 1] - r[i])
+
+  def speed_of_sound(self, z: float) -> float:
+    """Speed of sound (m/s) at geometric altitude z (m)."""
+    i, f = self._index(z)
+    a = self._a
+    return a[i] + f * (a[i + 1] - a[i])
+
+  def density_and_sound_speed(self, z: float) -> tuple[float, float]:
+    """(density kg/m^3, speed of sound m/s) at geometric altitude z (m), one lookup."""
+    i, f = self._index(z)
+    r, a = self._rho, self._a
+    return r[i] + f * (r[i + 1] - r[i]), a[i] + f * (a[i + 1] - a[i])
+
+  def density_gradient(self, z: float) -> float:
+    """d(density)/dz (kg/m^4) at geometric altitude z (m): the slope of the table cell."""
+    i, _ = self._index(z)
+    return (self._rho[i + 1] - self._rho[i]) / self.step
+
+
+def exact(z_m: float) -> tuple[float, float]:
+  """(density kg/m^3, speed of sound m/s) straight from ambiance, for checks and summaries."""
+  atm = ambiance.Atmosphere(float(z_m))
+  return float(atm.density[0]), float(atm.speed_of_sound[0])

@@ -1,0 +1,120 @@
+"""Body-axis aerodynamic force laws of an axisymmetric body: C_T, C_N, C_M against angle of attack.
+
+Frame: the body frame of the paper (`../shared/design/equations.md`, "Frames and symbols"):
+z on the symmetry axis, pointing in the direction of travel in a stable descent (the canopy's
+z1 toward the confluence point, the SPV's z3 toward the nose). The air-relative velocity of the
+aerodynamic reference point in that frame is (U, V, W).
+
+Angles: total angle of attack alpha = atan2(sqrt(U^2 + V^2), W), in [0, pi]; alpha = 0 is
+travel along +z. The crossflow direction is e = (U, V) / sqrt(U^2 + V^2) (the paper's
+(cos beta, sin beta)).
+
+Sign conventions (the paper leaves them open; these are chutedyn's, tested in
+tests/test_coefficients.py):
+  - C_T > 0 is a force along -z: F_z = -C_T q S.
+  - C_N > 0 opposes the crossflow: (F_x, F_y) = -C_N q S e.
+    So pure drag C_D is C_T = C_D cos(alpha), C_N = C_D sin(alpha), and the force is then
+    exactly -C_D q S v/|v|.
+  - C_M > 0 is a moment that increases alpha (the usual pitching-moment sense). It acts about
+    the reference point, about the axis n = z x v / |z x v|:  M = -C_M q S L n. A statically
+    stable table has dC_M/dalpha < 0.
+Forces act at the reference point, which lies on the axis at z = z_ref from the body origin;
+`transfer` moves the wrench to the body origin.
+
+The paper's canopy form ([15]-[17]: normal force measured at the vent, the moment arm
+0.325 D0 / 1.325 about the centre of mass) is the setting z_ref = -0.325 D0 with C_M = 0:
+the normal force acting at the vent gives exactly the paper's moment about the centre of mass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from aero.tables import Table1D, Table2D
+
+
+def angle_of_attack(u: float, v: float, w: float) -> tuple[float, float, float, float]:
+  """Total angle of attack and crossflow direction.
+
+  Args:
+    u, v, w: air-relative velocity of the reference point in the body frame (m/s).
+  Returns:
+    (alpha rad in [0, pi], e_x, e_y, speed m/s). The crossflow unit vector (e_x, e_y) is (1, 0)
+    when there is no crossflow.
+  """
+  c = math.hypot(u, v)
+  speed = math.sqrt(c * c + w * w)
+  alpha = math.atan2(c, w)
+  if c > 0.0:
+    return alpha, u / c, v / c, speed
+  return alpha, 1.0, 0.0, speed
+
+
+def body_axis_wrench(ct: float, cn: float, cm: float, qs: float, length: float,
+                     ex: float, ey: float) -> tuple[float, float, float, float, float]:
+  """Force and moment about the reference point, body frame, from the three coefficients.
+
+  Args:
+    ct, cn, cm: tangential, normal and moment coefficients (-).
+    qs: dynamic pressure times reference area (N).
+    length: moment reference length (m).
+    ex, ey: crossflow unit vector.
+  Returns:
+    (F_x, F_y, F_z, M_x, M_y) in N and N*m; M_z = 0 (no roll damping in these tables).
+  """
+  fn = cn * qs
+  m = cm * qs * length
+  # M = -C_M q S L n with n = (-e_y, e_x, 0).
+  return -fn * ex, -fn * ey, -ct * qs, m * ey, -m * ex
+
+
+def transfer(f: tuple, m_ref: tuple, z_ref: float) -> tuple[float, float, float]:
+  """Moment about the body origin of a wrench acting at (0, 0, z_ref): r x F + M_ref."""
+  fx, fy, _ = f
+  mx, my, mz = m_ref
+  return mx - z_ref * fy, my + z_ref * fx, mz
+
+
+@dataclass
+class StageCoefficients:
+  """One canopy stage (bag, reefed, full): tables against alpha on a reference area.
+
+  Attributes:
+    name: stage name.
+    reference_area: S (m^2) the coefficients refer to.
+    c_t, c_n, c_m: tables of the coefficients against alpha (rad).
+  """
+
+  name: str
+  reference_area: float
+  c_t: Table1D
+  c_n: Table1D
+  c_m: Table1D
+
+  @property
+  def drag_area(self) -> float:
+    """Steady drag area S C_T(0) (m^2)."""
+    return self.reference_area * self.c_t(0.0)
+
+  def coefficients_times_area(self, alpha: float) -> tuple[float, float, float]:
+    """(S C_T, S C_N, S C_M) at alpha (m^2)."""
+    s = self.reference_area
+    return s * self.c_t(alpha), s * self.c_n(alpha), s * self.c_m(alpha)
+
+
+@dataclass
+class VehicleCoefficients:
+  """The SPV: C_T3 and C_N3 against alpha and Mach, and a moving centre of pressure.
+
+  Attributes:
+    reference_area: S_3 (m^2).
+    c_t, c_n: tables against (alpha rad, Mach).
+    x_cp: centre of pressure on the axis relative to the centre of mass (m), positive toward
+      the nose; negative (aft) is statically stable nose-first. Table against (alpha, Mach).
+  """
+
+  reference_area: float
+  c_t: Table2D
+  c_n: Table2D
+  x_cp: Table2D

@@ -1,0 +1,177 @@
+"""Builds the MJCF of the parachute / riser / SPV system from plain geometry.
+
+Conventions (MuJoCo Menagerie style): default classes `visual` (group 2, no contact, no mass),
+`collision` (group 3) and `wrap` (group 4); masses come from explicit `<inertial>` elements, not
+from geoms; named sites mark where forces act.
+
+World frame: x down-range, y cross-range to the left, z up, origin on the ground (sea level)
+below the mortar-fire point. (The paper's earth frame is x down-range, y right, z down; it is
+the world frame turned 180 deg about x.)
+
+Bodies (both free, origins at their centres of mass):
+  spv        z3 on the axis toward the nose. Riser attach site `riser_attach` at (0, 0, -LA),
+             the centre of the aft cover. The aft cover carries the sphere `aft_cover` that the
+             riser wraps over; the attach site sits 1 mm outside its pole, because an endpoint
+             inside a wrap geom disables wrapping (mujoco-notes.md §2a).
+  parachute  z1 on the axis from the canopy toward the confluence point (site `confluence`,
+             (0, 0, Ls)). Before line stretch the same body is the deployment pack. Its inertial
+             frame is turned 45 deg about z1 so that MuJoCo does not treat it as a "simple" body
+             with a diagonal mass-matrix block: the apparent-mass callback needs the full 6x6
+             block (mujoco-notes.md §4). This is physically neutral because Ixx = Iyy.
+The riser is the spatial tendon `riser` from `confluence` over `aft_cover` to `riser_attach`,
+with a dead-band spring (springlength = "0 L0"): tension only. No `sidesite`: the shortest path
+is the physical one (mujoco-notes.md §2a).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+
+@dataclass
+class VehicleGeometry:
+  """The SPV, SI units.
+
+  Attributes:
+    mass: kg. inertia: (Ixx, Iyy, Izz) about the CM, kg m^2, shape (3,).
+    length, diameter: m. cm_from_nose: m.
+  """
+
+  mass: float
+  inertia: np.ndarray
+  length: float
+  diameter: float
+  cm_from_nose: float
+
+  @property
+  def attach_distance(self) -> float:
+    """LA: CM to the riser attach point on the aft cover (m)."""
+    return self.length - self.cm_from_nose
+
+
+@dataclass
+class ParachuteGeometry:
+  """The parachute (canopy + suspension lines), SI units.
+
+  Attributes:
+    mass: kg. inertia: (Ixx, Iyy, Izz) about the CM, kg m^2, shape (3,).
+    nominal_diameter: D0, m. confluence_distance: Ls, m.
+    aero_reference: z of the aerodynamic reference point (m), e.g. the vent at -0.325 D0.
+    inflated_radius: full-open inflated radius, m (for drawing).
+  """
+
+  mass: float
+  inertia: np.ndarray
+  nominal_diameter: float
+  confluence_distance: float
+  aero_reference: float
+  inflated_radius: float
+
+
+@dataclass
+class RiserGeometry:
+  """The riser: unstretched length L0 (m) and spring constant K = EA / L0 (N/m)."""
+
+  unstretched_length: float
+  stiffness: float
+
+
+def _f(x: float) -> str:
+  return f"{x:.9g}"
+
+
+def _v(*xs: float) -> str:
+  return " ".join(_f(x) for x in xs)
+
+
+def build_mjcf(spv: VehicleGeometry, chute: ParachuteGeometry, riser: RiserGeometry, *,
+               timestep: float, integrator: str, gravity: float, name: str = "chutedyn") -> str:
+  """Returns the MJCF text of the three-body system.
+
+  Args:
+    spv, chute, riser: geometry (SI).
+    timestep: s. integrator: "RK4", "implicitfast" or "Euler". gravity: m/s^2 (0 switches off).
+    name: model name.
+  """
+  r = spv.diameter / 2
+  la = spv.attach_distance
+  nose = spv.cm_from_nose
+  cover_len = min(0.15, 0.1 * spv.length)
+  hull_half = (spv.length - cover_len) / 2
+  hull_centre = nose - hull_half
+  cover_centre = -la + cover_len / 2
+  sphere_z = -la + r + 0.001
+  ixx, _, izz = spv.inertia
+  cx, _, cz = chute.inertia
+  rc = chute.inflated_radius
+  z_vent = chute.aero_reference
+  ls = chute.confluence_distance
+  integ = {"RK4": "RK4", "implicitfast": "implicitfast", "Euler": "Euler"}[integrator]
+  return f"""<mujoco model={quoteattr(name)}>
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{_f(timestep)}" integrator="{integ}" gravity="0 0 {_f(-gravity)}"/>
+  <visual>
+    <global offwidth="1920" offheight="1080"/>
+    <map znear="0.01" zfar="2000"/>
+  </visual>
+
+  <default>
+    <default class="chutedyn">
+      <site group="5" size="0.03" rgba="1 1 0 1"/>
+      <default class="visual">
+        <geom group="2" contype="0" conaffinity="0" mass="0"/>
+      </default>
+      <default class="collision">
+        <geom group="3" contype="1" conaffinity="0" mass="0"/>
+      </default>
+      <default class="wrap">
+        <geom group="4" contype="0" conaffinity="0" mass="0" rgba="1 0 0 0.2"/>
+      </default>
+    </default>
+  </default>
+
+  <asset>
+    <material name="hull" rgba="0.75 0.75 0.78 1"/>
+    <material name="cover" rgba="0.8 0.15 0.1 1"/>
+    <material name="canopy" rgba="1 0.55 0.05 0.9"/>
+  </asset>
+
+  <worldbody>
+    <light name="sun" directional="true" pos="0 0 100" dir="0.3 0.2 -1"/>
+    <body name="spv" childclass="chutedyn">
+      <freejoint name="spv"/>
+      <inertial pos="0 0 0" mass="{_f(spv.mass)}" diaginertia="{_v(ixx, ixx, izz)}"/>
+      <geom name="hull_visual" class="visual" type="cylinder" material="hull"
+            size="{_v(r, hull_half)}" pos="0 0 {_f(hull_centre)}"/>
+      <geom name="aft_cover_visual" class="visual" type="cylinder" material="cover"
+            size="{_v(r, cover_len / 2)}" pos="0 0 {_f(cover_centre)}"/>
+      <geom name="hull" class="collision" type="cylinder"
+            size="{_v(r, hull_half)}" pos="0 0 {_f(hull_centre)}"/>
+      <geom name="aft_cover" class="wrap" type="sphere" size="{_f(r)}" pos="0 0 {_f(sphere_z)}"/>
+      <site name="riser_attach" pos="0 0 {_f(-la)}"/>
+      <site name="nose" pos="0 0 {_f(nose)}"/>
+    </body>
+    <body name="parachute" childclass="chutedyn">
+      <freejoint name="parachute"/>
+      <inertial pos="0 0 0" euler="0 0 0.785398163" mass="{_f(chute.mass)}"
+                diaginertia="{_v(cx, cx, cz)}"/>
+      <geom name="canopy_visual" class="visual" type="ellipsoid" material="canopy"
+            size="{_v(rc, rc, 0.5 * rc)}" pos="0 0 {_f(z_vent + 0.5 * rc)}"/>
+      <site name="confluence" pos="0 0 {_f(ls)}"/>
+      <site name="aero_reference" pos="0 0 {_f(z_vent)}"/>
+    </body>
+  </worldbody>
+
+  <tendon>
+    <spatial name="riser" springlength="0 {_f(riser.unstretched_length)}"
+             stiffness="{_f(riser.stiffness)}" width="0.01" rgba="0.9 0.9 0.2 1">
+      <site site="confluence"/>
+      <geom geom="aft_cover"/>
+      <site site="riser_attach"/>
+    </spatial>
+  </tendon>
+</mujoco>
+"""

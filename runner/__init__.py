@@ -1,0 +1,3 @@
+"""Runner of chutedyn: case files, the event sequence, the step loop, logging and the CLI."""
+
+__version__ = "0.1.0"

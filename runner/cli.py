@@ -1,0 +1,68 @@
+"""Command line: `chutedyn run CASE.toml --out DIR`.
+
+Exit status: 0 on success, 2 on a malformed case (nothing simulated), 3 when the simulation
+diverged (the log and summary are closed and marked "diverged").
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _progress(t: float, t_end: float, phase: str) -> None:
+  frac = min(1.0, t / t_end) if t_end > 0 else 1.0
+  end = "\r" if sys.stderr.isatty() else "\n"
+  sys.stderr.write(f"  t = {t:7.3f} / {t_end:.3f} s  [{frac * 100:5.1f} %]  {phase:18s}{end}")
+  sys.stderr.flush()
+
+
+def cmd_run(args) -> int:
+  from runner.case import load_case
+  from runner.schema import CaseError
+  try:
+    case = load_case(args.case)
+  except CaseError as err:
+    print(f"chutedyn: {err}", file=sys.stderr)
+    return 2
+  from runner.simulate import Diverged, Simulation
+  from runner.summary import format_summary
+  sim = Simulation(case)
+  out = Path(args.out)
+  print(f"chutedyn: running {case.name} -> {out}/run.mcap", file=sys.stderr)
+  try:
+    summary = sim.run(out, progress=None if args.quiet else _progress)
+  except Diverged as err:
+    print(f"\nchutedyn: {err}", file=sys.stderr)
+    st = err.state or {}
+    if st:
+      spv = st.get("spv", {})
+      print(f"  last finite state: t = {st.get('t', float('nan')):.4f} s, SPV position "
+            f"{spv.get('pos')}, velocity {spv.get('vel')}, riser tension "
+            f"{st.get('tension', float('nan')):.1f} N", file=sys.stderr)
+    print(f"  partial log: {out}/run.mcap (status 'diverged'), {out}/summary.json",
+          file=sys.stderr)
+    return 3
+  if sys.stderr.isatty() and not args.quiet:
+    sys.stderr.write("\n")
+  print(format_summary(summary))
+  print(f"wrote {out / 'run.mcap'} and {out / 'summary.json'}")
+  return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(prog="chutedyn",
+                                   description="Parachute / riser / vehicle descent dynamics")
+  sub = parser.add_subparsers(dest="command", required=True)
+  run = sub.add_parser("run", help="run a case: writes DIR/run.mcap and DIR/summary.json")
+  run.add_argument("case", help="case file (TOML)")
+  run.add_argument("--out", required=True, help="output folder")
+  run.add_argument("--quiet", action="store_true", help="no progress line")
+  run.set_defaults(func=cmd_run)
+  args = parser.parse_args(argv)
+  return args.func(args)
+
+
+if __name__ == "__main__":
+  sys.exit(main())

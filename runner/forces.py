@@ -1,0 +1,255 @@
+"""The per-step force callback: every force law of `aero`, applied to MuJoCo through mjcb_passive.
+
+MuJoCo calls `ForceModel.__call__(m, d)` inside each forward pass, after the mass matrix is
+built and before accelerations are solved; RK4 calls it four times per step, at t, t+h/2, t+h/2
+and t+h, so every force here is re-evaluated at each stage. Forces go into d.qfrc_passive:
+free-joint translational rows take world-frame forces at the body origin (the centre of mass),
+rotational rows take body-frame moments. The apparent mass edits d.M (aero/apparent_mass.py).
+
+Callbacks are process-global in MuJoCo and break model compilation while installed, so install
+them only through `installed(...)`, a context manager around a run.
+
+Angles of attack use the velocity of each body's centre of mass relative to the air, as the
+paper does ([5]-[9], [25]-[29]); there is no wind yet, so that is the inertial velocity.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+
+import mujoco
+
+from aero import apparent_mass as am
+from aero import riser as riser_law
+from aero.atmosphere import Atmosphere
+from aero.coefficients import (StageCoefficients, VehicleCoefficients, angle_of_attack,
+                               body_axis_wrench, transfer)
+from aero.inflation import Filling
+from aero.mortar import Mortar
+
+
+@contextlib.contextmanager
+def installed(callback):
+  """Installs `callback` as mjcb_passive for the duration of the block, then removes it."""
+  if mujoco.get_mjcb_passive() is not None:
+    raise RuntimeError("an mjcb_passive callback is already installed")
+  mujoco.set_mjcb_passive(callback)
+  try:
+    yield callback
+  finally:
+    mujoco.set_mjcb_passive(None)
+
+
+class CanopyState:
+  """What the sequence tells the callback about the canopy: the stages and the filling.
+
+  Attributes:
+    stage_a, stage_b: the stage filled from and to (b is the current stage when not filling).
+    filling: the Filling in progress or last completed, or None (no blend: stage_b only).
+    aero_on: False while the pack is still in the mortar tube.
+  """
+
+  def __init__(self, stage: StageCoefficients):
+    self.stage_a = stage
+    self.stage_b = stage
+    self.filling: Filling | None = None
+    self.aero_on = False
+
+  def start_filling(self, to_stage: StageCoefficients, filling: Filling) -> None:
+    self.stage_a, self.stage_b, self.filling = self.stage_b, to_stage, filling
+
+  def blend(self, t: float) -> tuple[float, float]:
+    """(w, dw/dt) of stage_b at time t."""
+    if self.filling is None:
+      return 1.0, 0.0
+    return self.filling.weight(t)
+
+
+class ForceModel:
+  """The mjcb_passive callback of one run.
+
+  Args:
+    m: compiled model (bodies `spv`, `parachute`, tendon `riser`).
+    atmosphere: Atmosphere.
+    canopy: CanopyState (updated by the sequence between steps).
+    vehicle: SPV coefficients.
+    apparent: ApparentMassLaw, or None to switch apparent mass off.
+    form: apparent-mass form, "kirchhoff" or "paper".
+    mortar: the Mortar.
+    riser_damping: c (N s/m).
+    parachute_aero, spv_aero: switches.
+    moment_reference_length: canopy C_M reference length (m).
+    aero_reference: z1 of the canopy's aerodynamic reference point (m).
+  After a call made while `capture` is True, `snap` holds that call's state and loads (a dict,
+  SI units, see `_capture`), and `capture` is False again.
+  """
+
+  def __init__(self, m, *, atmosphere: Atmosphere, canopy: CanopyState,
+               vehicle: VehicleCoefficients, apparent: am.ApparentMassLaw | None, form: str,
+               mortar: Mortar, riser_damping: float, parachute_aero: bool, spv_aero: bool,
+               moment_reference_length: float, aero_reference: float):
+    self.spv = m.body("spv").id
+    self.chute = m.body("parachute").id
+    self.spv_dof = int(m.jnt_dofadr[m.body_jntadr[self.spv]])
+    self.chute_dof = int(m.jnt_dofadr[m.body_jntadr[self.chute]])
+    self.tendon = m.tendon("riser").id
+    self.site_confluence = m.site("confluence").id
+    self.site_attach = m.site("riser_attach").id
+    self.k = float(m.tendon_stiffness[self.tendon])
+    self.l0 = float(m.tendon_lengthspring[self.tendon, 1])
+    self.c = riser_damping
+    self.atm = atmosphere
+    self.canopy = canopy
+    self.vehicle = vehicle
+    self.apparent = apparent
+    self.injector = am.AddedMassInjector(m, self.chute) if apparent is not None else None
+    self.form = form
+    self.mortar = mortar
+    self.parachute_aero = parachute_aero
+    self.spv_aero = spv_aero
+    self.lm = moment_reference_length
+    self.z_ref = aero_reference
+    self.capture = False
+    self.snap: dict = {}
+
+  def __call__(self, m, d) -> None:
+    t = d.time
+    qv = d.qvel
+    qf = d.qfrc_passive
+    so, co = self.spv_dof, self.chute_dof
+
+    # --- SPV: body axes, air data, aerodynamics ([24]-[30]) --------------------------------
+    R3 = d.xmat[self.spv].tolist()
+    z3 = d.xpos[self.spv, 2]
+    v3 = qv[so:so + 3].tolist()
+    rho3, a3 = self.atm.density_and_sound_speed(z3)
+    u3 = R3[0] * v3[0] + R3[3] * v3[1] + R3[6] * v3[2]
+    w3v = R3[1] * v3[0] + R3[4] * v3[1] + R3[7] * v3[2]
+    w3 = R3[2] * v3[0] + R3[5] * v3[1] + R3[8] * v3[2]
+    alpha3, ex3, ey3, speed3 = angle_of_attack(u3, w3v, w3)
+    q3 = 0.5 * rho3 * speed3 * speed3
+    mach3 = speed3 / a3
+    if self.spv_aero:
+      veh = self.vehicle
+      ct3, cn3 = veh.c_t(alpha3, mach3), veh.c_n(alpha3, mach3)
+      xcp = veh.x_cp(alpha3, mach3)
+      f3 = body_axis_wrench(ct3, cn3, 0.0, q3 * veh.reference_area, 0.0, ex3, ey3)
+      fb3 = f3[:3]
+      mb3 = transfer(fb3, (0.0, 0.0, 0.0), xcp)
+    else:
+      ct3 = cn3 = xcp = 0.0
+      fb3 = mb3 = (0.0, 0.0, 0.0)
+    fw3 = _to_world(R3, fb3)
+
+    # --- Parachute: stage blend, aerodynamics, apparent mass ([3]-[23]) --------------------
+    R1 = d.xmat[self.chute].tolist()
+    z1 = d.xpos[self.chute, 2]
+    v1 = qv[co:co + 3].tolist()
+    w1 = qv[co + 3:co + 6].tolist()
+    rho1, a1 = self.atm.density_and_sound_speed(z1)
+    u1 = R1[0] * v1[0] + R1[3] * v1[1] + R1[6] * v1[2]
+    vv1 = R1[1] * v1[0] + R1[4] * v1[1] + R1[7] * v1[2]
+    ww1 = R1[2] * v1[0] + R1[5] * v1[1] + R1[8] * v1[2]
+    alpha1, ex1, ey1, speed1 = angle_of_attack(u1, vv1, ww1)
+    q1 = 0.5 * rho1 * speed1 * speed1
+    can = self.canopy
+    wgt, wdot = can.blend(t)
+    sb = can.stage_b
+    cds_b = sb.drag_area
+    if wgt < 1.0:
+      sa = can.stage_a
+      cds_a = sa.drag_area
+      ta, na, ma_ = sa.coefficients_times_area(alpha1)
+      tb, nb, mb_ = sb.coefficients_times_area(alpha1)
+      sct = ta + wgt * (tb - ta)
+      scn = na + wgt * (nb - na)
+      scm = ma_ + wgt * (mb_ - ma_)
+      cds = cds_a + wgt * (cds_b - cds_a)
+      cds_dot = wdot * (cds_b - cds_a)
+    else:
+      sct, scn, scm = sb.coefficients_times_area(alpha1)
+      cds, cds_dot = cds_b, 0.0
+    if self.parachute_aero and can.aero_on:
+      f1 = body_axis_wrench(sct, scn, scm, q1, self.lm, ex1, ey1)
+      fb1 = f1[:3]
+      mb1 = transfer(fb1, (f1[3], f1[4], 0.0), self.z_ref)
+    else:
+      fb1 = mb1 = (0.0, 0.0, 0.0)
+    fw1 = _to_world(R1, fb1)
+
+    # --- Mortar reaction: -F z3 on the pack, +F z3 on the SPV --------------------------------
+    fm = self.mortar.force_at(t)
+    ax, ay, az = R3[2], R3[5], R3[8]
+
+    qf[so] += fw3[0] + fm * ax
+    qf[so + 1] += fw3[1] + fm * ay
+    qf[so + 2] += fw3[2] + fm * az
+    qf[so + 3] += mb3[0]
+    qf[so + 4] += mb3[1]
+    qf[so + 5] += mb3[2]
+    qf[co] += fw1[0] - fm * ax
+    qf[co + 1] += fw1[1] - fm * ay
+    qf[co + 2] += fw1[2] - fm * az
+    qf[co + 3] += mb1[0]
+    qf[co + 4] += mb1[1]
+    qf[co + 5] += mb1[2]
+
+    if self.injector is not None:
+      rho_dot = self.atm.density_gradient(z1) * v1[2]
+      masses = self.apparent.evaluate(rho1, rho_dot, cds, cds_dot)
+      am_f, am_m = self.injector.inject(m, d, R1, (u1, vv1, ww1), w1, masses, self.form)
+    else:
+      masses = (0.0,) * 8
+      am_f = am_m = (0.0, 0.0, 0.0)
+
+    # --- Riser: MuJoCo applies K max(0, L - L0); the clamped damping is added here ---------
+    tid = self.tendon
+    length = d.ten_length[tid]
+    rate = d.ten_velocity[tid]
+    tension, elastic, damp = riser_law.tension(self.k, length, self.l0, self.c, rate)
+    if damp != 0.0:
+      riser_law.apply_tendon_force(m, d, tid, damp)
+
+    if self.capture:
+      self.capture = False
+      self.snap = self._capture(d, R3, R1, v1, w1)
+      self.snap.update({
+          "t": t, "length": length, "rate": rate, "tension": tension, "elastic": elastic,
+          "damping": damp, "mortar_force": fm,
+          "spv": {"rho": rho3, "mach": mach3, "q": q3, "alpha": alpha3, "speed": speed3,
+                  "C_T": ct3, "C_N": cn3, "x_cp": xcp, "force_world": fw3, "moment_body": mb3},
+          "parachute": {"rho": rho1, "mach": speed1 / a1, "q": q1, "alpha": alpha1,
+                        "speed": speed1, "cds": cds, "cds_dot": cds_dot, "blend": wgt,
+                        "force_world": fw1, "moment_body": mb1, "apparent_mass": masses,
+                        "apparent_force_body": am_f, "apparent_moment_body": am_m},
+      })
+      self.snap["spv"].update(self._body_state(d, self.spv, v3, qv[so + 3:so + 6].tolist()))
+      self.snap["parachute"].update(self._body_state(d, self.chute, v1, w1))
+
+  @staticmethod
+  def _body_state(d, body: int, vel: list, omega: list) -> dict:
+    return {"pos": d.xpos[body].tolist(), "quat": d.xquat[body].tolist(), "vel": vel,
+            "omega": omega}
+
+  def _capture(self, d, R3: list, R1: list, v1: list, w1: list) -> dict:
+    """Riser geometry and the full MuJoCo state at this call (for logging and replay)."""
+    tid = self.tendon
+    conf = d.site_xpos[self.site_confluence]
+    att = d.site_xpos[self.site_attach]
+    r = (conf - att).tolist()
+    n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    # angle between the riser (attach -> confluence) and the SPV's aft axis -z3
+    cosang = -(r[0] * R3[2] + r[1] * R3[5] + r[2] * R3[8]) / n if n > 0 else 1.0
+    return {"riser_angle_deg": math.degrees(math.acos(max(-1.0, min(1.0, cosang)))),
+            "wrapped": bool(d.ten_wrapnum[tid] > 2),
+            "mj_qpos": d.qpos.tolist(), "mj_qvel": d.qvel.tolist()}
+
+
+def _to_world(R: list, f: tuple) -> tuple[float, float, float]:
+  return (R[0] * f[0] + R[1] * f[1] + R[2] * f[2],
+          R[3] * f[0] + R[4] * f[1] + R[5] * f[2],
+          R[6] * f[0] + R[7] * f[1] + R[8] * f[2])
+
+

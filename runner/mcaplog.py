@@ -1,0 +1,142 @@
+"""MCAP log of a run: JSON-schema channels, Foxglove frame transforms, events, attachments.
+
+One file per run. Every message's log_time and publish_time are the simulation time in
+nanoseconds from mortar fire (t = 0 at 0 ns); Foxglove's Plot panel shows them on its
+"relative" axis. Topics (all JSON; the schemas below give the fields and their units):
+
+  /spv/state, /parachute/state   body pose and velocity. World frame: x down-range,
+                                 y cross-range left, z up, origin on the ground below the
+                                 mortar-fire point. Quaternion (w, x, y, z) body to world;
+                                 angular velocity in the body frame.
+  /spv/aero, /parachute/aero     angle of attack, dynamic pressure, Mach, coefficients, the
+                                 aerodynamic force (world frame, N) and moment about the CM
+                                 (body frame, N m); CdS and apparent masses for the parachute.
+  /riser                         length, unstretched length, tension and its parts, rate, angle
+                                 to the SPV axis, whether it wraps the aft cover.
+  /phase                         the current phase (runner/sequence.py).
+  /loads                         mortar reaction force on the SPV (N, along +z3).
+  /state                         MuJoCo qpos and qvel, for exact replay.
+  /events                        one message per event (mortar fire, line stretch, ...).
+  /tf                            foxglove.FrameTransform, world -> spv and world -> parachute;
+                                 its `timestamp` is the sim time.
+Attachments: the case file(s) as read, and the generated MJCF. Metadata "chutedyn": versions,
+case name, integrator, timestep; "run": status (complete, diverged or interrupted).
+"""
+
+from __future__ import annotations
+
+import json
+
+import orjson
+from mcap.writer import CompressionType, Writer
+
+NUM = {"type": "number"}
+VEC3 = {"type": "array", "items": NUM, "minItems": 3, "maxItems": 3}
+
+
+def _obj(props: dict, title: str) -> dict:
+  return {"title": title, "type": "object", "properties": props}
+
+
+BODY_STATE = _obj({
+    "t_s": NUM, "frame": {"type": "string"},
+    "position_m": VEC3, "quaternion_wxyz": {"type": "array", "items": NUM},
+    "velocity_m_s": VEC3, "angular_velocity_body_rad_s": VEC3,
+    "altitude_m": NUM, "speed_m_s": NUM,
+}, "chutedyn.BodyState")
+
+AERO = _obj({
+    "t_s": NUM, "alpha_deg": NUM, "q_Pa": NUM, "mach": NUM, "density_kg_m3": NUM,
+    "airspeed_m_s": NUM, "force_world_N": VEC3, "moment_body_N_m": VEC3,
+    "C_T": NUM, "C_N": NUM, "x_cp_m": NUM, "cds_m2": NUM, "inflation_weight": NUM,
+    "apparent_mass_kg": VEC3, "apparent_inertia_kg_m2": VEC3,
+}, "chutedyn.Aero")
+
+RISER = _obj({
+    "t_s": NUM, "length_m": NUM, "unstretched_length_m": NUM, "tension_N": NUM,
+    "elastic_N": NUM, "damping_N": NUM, "rate_m_s": NUM, "angle_to_spv_axis_deg": NUM,
+    "wrapped": {"type": "boolean"},
+}, "chutedyn.Riser")
+
+PHASE = _obj({"t_s": NUM, "phase": {"type": "string"}}, "chutedyn.Phase")
+LOADS = _obj({"t_s": NUM, "mortar_force_N": NUM}, "chutedyn.Loads")
+STATE = _obj({"t_s": NUM, "qpos": {"type": "array", "items": NUM},
+              "qvel": {"type": "array", "items": NUM}}, "chutedyn.MjState")
+EVENT = _obj({"t_s": NUM, "name": {"type": "string"}}, "chutedyn.Event")
+
+# foxglove-sdk schemas/jsonschema/FrameTransform.json (the name must match exactly).
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                         "nsec": {"type": "integer", "minimum": 0}}}
+FRAME_TRANSFORM = {
+    "title": "foxglove.FrameTransform",
+    "description": "A transform between two reference frames in 3D space",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"},
+        "translation": {"type": "object", "properties": {"x": NUM, "y": NUM, "z": NUM}},
+        "rotation": {"type": "object", "properties": {"x": NUM, "y": NUM, "z": NUM, "w": NUM}},
+    },
+}
+
+TOPICS = {
+    "/spv/state": BODY_STATE, "/parachute/state": BODY_STATE,
+    "/spv/aero": AERO, "/parachute/aero": AERO, "/riser": RISER, "/phase": PHASE,
+    "/loads": LOADS, "/state": STATE, "/events": EVENT, "/tf": FRAME_TRANSFORM,
+}
+
+
+class McapLog:
+  """Writes one run's MCAP file.
+
+  Args:
+    path: output file.
+    library: writer identification, e.g. "chutedyn 0.1.0; mujoco 4.0.1".
+  """
+
+  def __init__(self, path: str, library: str):
+    self._f = open(path, "wb")
+    self._w = Writer(self._f, compression=CompressionType.ZSTD)
+    self._w.start(profile="", library=library)
+    self._ch = {}
+    schema_ids = {}
+    for topic, schema in TOPICS.items():
+      name = schema["title"]
+      if name not in schema_ids:
+        schema_ids[name] = self._w.register_schema(
+            name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+      self._ch[topic] = self._w.register_channel(
+          topic=topic, message_encoding="json", schema_id=schema_ids[name])
+    self._seq = 0
+    self.closed = False
+
+  def write(self, topic: str, t: float, msg: dict) -> None:
+    """Adds a message on `topic` at sim time t (s)."""
+    ns = int(round(t * 1e9))
+    self._w.add_message(self._ch[topic], log_time=ns, publish_time=ns,
+                        data=orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY),
+                        sequence=self._seq)
+    self._seq += 1
+
+  def frame(self, t: float, child: str, pos, quat_wxyz) -> None:
+    """A foxglove.FrameTransform world -> child at sim time t."""
+    ns = int(round(t * 1e9))
+    self.write("/tf", t, {
+        "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
+        "parent_frame_id": "world", "child_frame_id": child,
+        "translation": {"x": pos[0], "y": pos[1], "z": pos[2]},
+        "rotation": {"x": quat_wxyz[1], "y": quat_wxyz[2], "z": quat_wxyz[3],
+                     "w": quat_wxyz[0]}})
+
+  def attach(self, name: str, media_type: str, data: bytes) -> None:
+    self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
+
+  def metadata(self, name: str, data: dict) -> None:
+    self._w.add_metadata(name=name, data={k: str(v) for k, v in data.items()})
+
+  def close(self) -> None:
+    if not self.closed:
+      self._w.finish()
+      self._f.close()
+      self.closed = True

@@ -1,0 +1,264 @@
+"""Builds a run from a case and steps it: model, initial state, callback, sequence, log.
+
+`Simulation(case)` compiles the model (before any callback is installed) and sets the state at
+mortar fire. `Simulation.run(out_dir)` steps to aft cover release (or the end time), writes
+`run.mcap` and `summary.json`, and returns the summary dict.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+import runner
+from aero import riser as riser_law
+from aero.apparent_mass import ApparentMassLaw
+from aero.atmosphere import Atmosphere
+from aero.coefficients import StageCoefficients, VehicleCoefficients
+from aero.mortar import Mortar
+from aero.tables import Table1D, Table2D
+from models import ParachuteGeometry, RiserGeometry, VehicleGeometry, build_mjcf
+from runner.forces import CanopyState, ForceModel, installed
+from runner.mcaplog import McapLog
+from runner.sequence import Sequence
+from runner.summary import build_summary
+
+_BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+class Diverged(RuntimeError):
+  """The simulation blew up. `t` is the time reached, `state` the last finite snapshot."""
+
+  def __init__(self, message: str, t: float, phase: str, state: dict):
+    super().__init__(message)
+    self.t, self.phase, self.state = t, phase, state
+
+
+def _stage(name: str, s) -> StageCoefficients:
+  return StageCoefficients(name=name, reference_area=s.reference_area,
+                           c_t=Table1D(s.alpha, s.C_T), c_n=Table1D(s.alpha, s.C_N),
+                           c_m=Table1D(s.alpha, s.C_M))
+
+
+def _quat_from_mat(R: np.ndarray) -> np.ndarray:
+  q = np.zeros(4)
+  mujoco.mju_mat2Quat(q, R.ravel())
+  return q
+
+
+class Simulation:
+  """One run of a case.
+
+  Args:
+    case: a validated case (runner.case.load_case).
+  Attributes:
+    m, d: MuJoCo model and data. xml: the MJCF text. forces: the ForceModel.
+    sequence: the Sequence. stages: the canopy stages by name.
+  """
+
+  def __init__(self, case):
+    self.case = case
+    c = case
+    p = c.parachute
+    self.spv_geom = VehicleGeometry(c.spv.mass, c.spv.inertia, c.spv.length, c.spv.diameter,
+                                    c.spv.cm_from_nose)
+    r_full = p.apparent_mass.inflated_radius_ratio * p.nominal_diameter / 2
+    self.chute_geom = ParachuteGeometry(p.mass, p.inertia, p.nominal_diameter,
+                                        p.confluence_distance, p.aero_reference, r_full)
+    k = riser_law.stiffness(c.riser.axial_stiffness, c.riser.unstretched_length)
+    gravity = 9.80665 if c.switches.gravity else 0.0  # standard gravity, CGPM 1901
+    self.xml = build_mjcf(self.spv_geom, self.chute_geom,
+                          RiserGeometry(c.riser.unstretched_length, k),
+                          timestep=c.run.timestep, integrator=c.run.integrator, gravity=gravity,
+                          name=c.name)
+    self.m = mujoco.MjModel.from_xml_string(self.xml)  # compile before installing callbacks
+    self.d = mujoco.MjData(self.m)
+
+    self.stages = {n: _stage(n, getattr(p.stages, n)) for n in ("bag", "reefed", "full")}
+    s3 = c.spv.reference_area or math.pi * c.spv.diameter ** 2 / 4
+    a = c.spv.aero
+    self.vehicle = VehicleCoefficients(s3, Table2D(a.alpha, a.mach, a.C_T),
+                                       Table2D(a.alpha, a.mach, a.C_N),
+                                       Table2D(a.alpha, a.mach, a.x_cp))
+    apm = p.apparent_mass
+    law = ApparentMassLaw(r_full, self.stages["full"].drag_area, apm.k_axial, apm.k_normal,
+                          apm.k_inertia_axial, apm.k_inertia_normal)
+    self.mortar = Mortar(c.mortar.muzzle_velocity, c.mortar.stroke_time, p.mass, c.spv.mass)
+    self.canopy = CanopyState(self.stages["bag"])
+    self.riser_damping = riser_law.damping_coefficient(c.riser.damping_ratio, k, p.mass, c.spv.mass)
+    self.atmosphere = Atmosphere()
+    self.forces = ForceModel(
+        self.m, atmosphere=self.atmosphere, canopy=self.canopy, vehicle=self.vehicle,
+        apparent=law if c.switches.apparent_mass else None, form=apm.form, mortar=self.mortar,
+        riser_damping=self.riser_damping, parachute_aero=c.switches.parachute_aero,
+        spv_aero=c.switches.spv_aero, moment_reference_length=p.moment_reference_length,
+        aero_reference=p.aero_reference)
+    self.sequence = Sequence(
+        canopy=self.canopy, stages=self.stages,
+        fill={n: (getattr(p.stages, n).fill_constant, getattr(p.stages, n).growth_exponent)
+              for n in ("reefed", "full")},
+        nominal_diameter=p.nominal_diameter, unstretched_length=c.riser.unstretched_length,
+        stroke_end=c.mortar.stroke_time, disreef=c.sequence.disreef,
+        release=c.sequence.aft_cover_release, end_time=c.run.end_time)
+    self._set_initial_state()
+
+  def _set_initial_state(self) -> None:
+    """SPV at the mortar-fire state; the pack in the tube, moving rigidly with the SPV."""
+    ini = self.case.initial
+    m, d = self.m, self.d
+    gam = ini.flight_path_angle
+    vel = ini.speed * np.array([math.cos(gam), 0.0, math.sin(gam)])
+    # Body z along the velocity turned by `attitude` about world y (the X3Z3 plane is vertical).
+    beta = math.atan2(math.cos(gam), math.sin(gam)) + ini.attitude
+    cb, sb = math.cos(beta), math.sin(beta)
+    R = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    z3 = R[:, 2]
+    x3 = np.array([0.0, 0.0, ini.altitude])
+    omega_b = np.array([0.0, ini.pitch_rate, ini.roll_rate])
+    r_pack = -(self.spv_geom.attach_distance + self.case.mortar.pack_offset) * z3
+    v_pack = vel + np.cross(R @ omega_b, r_pack)
+    quat = _quat_from_mat(R)
+    for body, pos, v in (("spv", x3, vel), ("parachute", x3 + r_pack, v_pack)):
+      j = m.body_jntadr[m.body(body).id]
+      qa, va = m.jnt_qposadr[j], m.jnt_dofadr[j]
+      d.qpos[qa:qa + 3] = pos
+      d.qpos[qa + 3:qa + 7] = quat
+      d.qvel[va:va + 3] = v
+      d.qvel[va + 3:va + 6] = omega_b
+    mujoco.mj_forward(m, d)  # no callback yet: kinematics only
+
+  def _check(self, snap: dict) -> None:
+    d = self.d
+    bad = [mujoco.mjtWarning(w).name for w in _BAD if d.warning[w].number > 0]
+    if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+      what = ", ".join(bad) if bad else "NaN or Inf in the state"
+      t = snap.get("t", d.time)
+      raise Diverged(f"simulation diverged at t = {t:.4f} s in phase "
+                     f"'{self.sequence.phase}': {what}", t, self.sequence.phase, snap)
+    z = snap["spv"]["speed"] if snap else 0.0
+    if not math.isfinite(z):
+      raise Diverged(f"non-finite SPV speed at t = {snap['t']:.4f} s", snap["t"],
+                     self.sequence.phase, snap)
+
+  def run(self, out_dir: str | os.PathLike | None = None, progress=None) -> dict:
+    """Steps the case to its end. Writes run.mcap and summary.json when out_dir is given.
+
+    Args:
+      out_dir: output folder (created), or None to log nothing.
+      progress: callable(t_s, t_end_s, phase) called about twice per wall second, or None.
+    Returns:
+      The summary dict (see runner/summary.py).
+    Raises:
+      Diverged: NaN, Inf or a MuJoCo instability warning; the log and summary are closed
+        with status "diverged" first.
+    """
+    c = self.case
+    m, d, fm, seq = self.m, self.d, self.forces, self.sequence
+    dt = m.opt.timestep
+    log_every = max(1, int(round(1.0 / (c.run.log_rate * dt))))
+    t_end = min(x for x in (c.sequence.aft_cover_release, c.run.end_time) if x is not None)
+    log = None
+    if out_dir is not None:
+      out = Path(out_dir)
+      out.mkdir(parents=True, exist_ok=True)
+      log = McapLog(str(out / "run.mcap"), f"chutedyn {runner.__version__}; mujoco {mujoco.__version__}")
+      for path, text in c.sources:
+        log.attach(Path(path).name, "application/toml", text.encode())
+      log.attach("model.xml", "application/xml", self.xml.encode())
+      log.metadata("chutedyn", {"chutedyn_version": runner.__version__,
+                                "mujoco_version": mujoco.__version__, "case": c.name,
+                                "case_file": c.path, "integrator": c.run.integrator,
+                                "timestep_s": dt, "world_frame": "x down-range, y left, z up"})
+    seq.event("mortar_fire", 0.0, mortar_force_N=self.mortar.force,
+              impulse_N_s=self.mortar.impulse)
+    if log:
+      log.write("/events", 0.0, seq.events[-1])
+    wall0 = time.perf_counter()
+    last_progress = wall0
+    steps = 0
+    status = "complete"
+    snap: dict = {}
+    try:
+      with installed(fm):
+        while not seq.done:
+          fm.capture = True
+          mujoco.mj_step(m, d)
+          steps += 1
+          snap = fm.snap
+          self._check(snap)
+          new = seq.advance(snap, d.time)
+          if log and (steps - 1) % log_every == 0:
+            self._log_state(log, snap, seq.phase)
+          if log:
+            for ev in new:
+              log.write("/events", ev["t_s"], ev)
+          if progress is not None:
+            now = time.perf_counter()
+            if now - last_progress > 0.5:
+              progress(d.time, t_end, seq.phase)
+              last_progress = now
+    except Diverged as err:
+      status = "diverged"
+      seq.event("diverged", err.t, message=str(err))
+      raise_after = err
+    except KeyboardInterrupt as err:
+      status = "interrupted"
+      raise_after = err
+    else:
+      raise_after = None
+    finally:
+      wall = time.perf_counter() - wall0
+    summary = build_summary(self, steps=steps, wall_s=wall, status=status)
+    if log:
+      for name, pk in summary["peaks"].items():
+        log.write("/events", pk["t_s"], {"t_s": pk["t_s"], "name": f"peak_{name}",
+                                         "riser_tension_N": pk["riser_tension_N"]})
+      if status == "diverged":
+        log.write("/events", seq.events[-1]["t_s"], seq.events[-1])
+      log.metadata("run", {"status": status, "steps": steps, "wall_s": f"{wall:.3f}"})
+      log.close()
+      with open(Path(out_dir) / "summary.json", "w") as f:
+        json.dump(summary, f, indent=2)
+    if raise_after is not None:
+      raise raise_after
+    return summary
+
+  def _log_state(self, log: McapLog, snap: dict, phase: str) -> None:
+    """Logs the state at the start of the step just taken (snap), consistent with its loads."""
+    t = snap["t"]
+    for body in ("spv", "parachute"):
+      b = snap[body]
+      pos, quat, vel, omega = b["pos"], b["quat"], b["vel"], b["omega"]
+      log.write(f"/{body}/state", t, {
+          "t_s": t, "frame": "world: x down-range, y left, z up",
+          "position_m": pos, "quaternion_wxyz": quat, "velocity_m_s": vel,
+          "angular_velocity_body_rad_s": omega, "altitude_m": pos[2],
+          "speed_m_s": math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2)})
+      log.frame(t, body, pos, quat)
+      aero = {"t_s": t, "alpha_deg": math.degrees(b["alpha"]), "q_Pa": b["q"], "mach": b["mach"],
+              "density_kg_m3": b["rho"], "airspeed_m_s": b["speed"],
+              "force_world_N": b["force_world"], "moment_body_N_m": b["moment_body"]}
+      if body == "spv":
+        aero.update({"C_T": b["C_T"], "C_N": b["C_N"], "x_cp_m": b["x_cp"]})
+      else:
+        ma = b["apparent_mass"]
+        aero.update({"cds_m2": b["cds"], "inflation_weight": b["blend"],
+                     "apparent_mass_kg": [ma[1], ma[1], ma[0]],
+                     "apparent_inertia_kg_m2": [ma[3], ma[3], ma[2]]})
+      log.write(f"/{body}/aero", t, aero)
+    log.write("/riser", t, {
+        "t_s": t, "length_m": snap["length"], "unstretched_length_m": self.forces.l0,
+        "tension_N": snap["tension"], "elastic_N": snap["elastic"], "damping_N": snap["damping"],
+        "rate_m_s": snap["rate"], "angle_to_spv_axis_deg": snap["riser_angle_deg"],
+        "wrapped": snap["wrapped"]})
+    log.write("/phase", t, {"t_s": t, "phase": phase})
+    log.write("/loads", t, {"t_s": t, "mortar_force_N": snap["mortar_force"]})
+    log.write("/state", t, {"t_s": t, "qpos": snap["mj_qpos"], "qvel": snap["mj_qvel"]})
