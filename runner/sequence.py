@@ -13,8 +13,9 @@ line stretch is found between steps and its time interpolated, so the filling st
 interpolated time (at most one step of latency in the force, none in the schedule).
 
 Peak riser tensions, per phase window:
-  snatch            the first local maximum of tension after line stretch;
-  reefed_inflation  the maximum after the snatch peak and before disreef;
+  snatch            the first local maximum of tension after line stretch; its window closes
+                    at the local minimum that follows (or when the riser goes slack);
+  reefed_inflation  the maximum after the snatch window and before disreef;
   full_inflation    the maximum from disreef to the end.
 """
 
@@ -63,8 +64,8 @@ class Sequence:
                                                ("snatch", "reefed_inflation", "full_inflation")})
   done: bool = False
   _prev: dict | None = None
-  _snatch_open: bool = False
-  _rising: bool = False
+  _snatch: str = "closed"  # "rising" to the first maximum, "falling" to the next minimum
+  _last_tension: float = 0.0
 
   def event(self, name: str, t: float, **detail) -> dict:
     ev = {"name": name, "t_s": t, **detail}
@@ -90,7 +91,7 @@ class Sequence:
     t = snap["t"]
     tension = snap["tension"]
     prev = self._prev
-    if self.phase == "mortar" and t_next >= self.stroke_end - 1e-12:
+    if self.phase == "mortar" and t_next >= self.stroke_end - 1e-9:
       self.canopy.aero_on = True
       self.phase = "bag"
       new.append(self.event("mortar_exit", t_next))
@@ -103,13 +104,13 @@ class Sequence:
       v = snap["parachute"]["speed"]
       fl = self._fill("reefed", t_ls, v)
       self.phase = "reefed_inflation"
-      self._snatch_open, self._rising = True, True
+      self._snatch = "rising"
       new.append(self.event("line_stretch", t_ls, parachute_airspeed_m_s=v,
                             filling_time_s=fl.t_f))
     if self.phase == "reefed_inflation" and t_next >= self.canopy.filling.end():
       self.phase = "reefed"
       new.append(self.event("reefed_open", self.canopy.filling.end()))
-    if self.phase in ("reefed_inflation", "reefed") and t_next >= self.disreef - 1e-12:
+    if self.phase in ("reefed_inflation", "reefed") and t_next >= self.disreef - 1e-9:
       v = snap["parachute"]["speed"]
       fl = self._fill("full", t_next, v)
       self.phase = "full_inflation"
@@ -118,10 +119,10 @@ class Sequence:
       self.phase = "full"
       new.append(self.event("full_open", self.canopy.filling.end()))
     self._track_peaks(snap, tension, t)
-    if self.release is not None and t_next >= self.release - 1e-12:
+    if self.release is not None and t_next >= self.release - 1e-9:
       new.append(self.event("aft_cover_release", t_next))
       self.done = True
-    elif self.end_time is not None and t_next >= self.end_time - 1e-12:
+    elif self.end_time is not None and t_next >= self.end_time - 1e-9:
       new.append(self.event("end", t_next))
       self.done = True
     self._prev = snap
@@ -130,13 +131,18 @@ class Sequence:
   def _track_peaks(self, snap: dict, tension: float, t: float) -> None:
     if self.phase in ("mortar", "bag"):
       return
-    if self._snatch_open:
+    last, self._last_tension = self._last_tension, tension
+    if self._snatch == "rising":
       pk = self.peaks["snatch"]
       if pk.t is None or tension >= pk.tension:
         pk.offer(tension, t)
-      elif tension < pk.tension:
-        self._snatch_open = False  # past the first local maximum
-      return
+        return
+      self._snatch = "falling"
+    if self._snatch == "falling":
+      if tension > last or tension == 0.0:
+        self._snatch = "closed"
+      else:
+        return
     if self.phase in ("reefed_inflation", "reefed"):
       self.peaks["reefed_inflation"].offer(tension, t)
     elif self.phase in ("full_inflation", "full"):

@@ -1,0 +1,27 @@
+"""Shared fixtures: paths, and the nominal run (done once per test session)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NOMINAL = ROOT / "cases" / "queen_match" / "nominal.toml"
+
+
+@pytest.fixture(scope="session")
+def nominal_run(tmp_path_factory):
+  """Runs the nominal case once: returns (summary dict, output folder)."""
+  from runner.case import load_case
+  from runner.simulate import Simulation
+  out = tmp_path_factory.mktemp("nominal")
+  summary = Simulation(load_case(NOMINAL)).run(out)
+  return summary, out
+
+
+def write_case(tmp_path: Path, body: str, name: str = "case.toml") -> Path:
+  """Writes a case that extends the nominal case, with `body` appended."""
+  p = tmp_path / name
+  p.write_text(f'extends = "{NOMINAL.as_posix()}"\n' + body)
+  return p
