@@ -8,6 +8,7 @@ Phases, in order:
   reefed           filled to the reefed drag area.
   full_inflation   from disreef (a time in the case), fills to full open, t_f = n D0 / v.
   full             full open, until aft cover release or the end time.
+A run also ends when the SPV reaches the ground (altitude 0, sea level): event ground_impact.
 Scheduled times (disreef, release) take effect at the first step boundary at or after them;
 line stretch is found between steps and its time interpolated, so the filling starts from the
 interpolated time (at most one step of latency in the force, none in the schedule).
@@ -119,7 +120,10 @@ class Sequence:
       self.phase = "full"
       new.append(self.event("full_open", self.canopy.filling.end()))
     self._track_peaks(snap, tension, t)
-    if self.release is not None and t_next >= self.release - 1e-9:
+    if snap["spv"]["pos"][2] <= 0.0:
+      new.append(self.event("ground_impact", t))
+      self.done = True
+    elif self.release is not None and t_next >= self.release - 1e-9:
       new.append(self.event("aft_cover_release", t_next))
       self.done = True
     elif self.end_time is not None and t_next >= self.end_time - 1e-9:

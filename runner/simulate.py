@@ -190,7 +190,11 @@ class Simulation:
       with installed(fm):
         while not seq.done:
           fm.capture = True
-          mujoco.mj_step(m, d)
+          try:
+            mujoco.mj_step(m, d)
+          except Exception as err:  # raised inside the force callback
+            raise Diverged(f"simulation stopped at t = {d.time:.4f} s in phase "
+                           f"'{seq.phase}': {err}", d.time, seq.phase, snap) from err
           steps += 1
           snap = fm.snap
           self._check(snap)
