@@ -72,3 +72,20 @@ def test_tables_interpolate_and_clamp():
   assert t2(2.0, 5.0) == 12.0
   with pytest.raises(ValueError, match="increase strictly"):
     Table1D([0.0, 0.0], [1.0, 2.0])
+
+
+def test_nominal_spv_is_statically_stable_nose_first():
+  """With the case's tables (x_cp aft of the CM) the SPV's aero moment restores at small alpha."""
+  from runner.case import load_case
+  from runner.simulate import Simulation
+  from tests.conftest import NOMINAL
+  veh = Simulation(load_case(NOMINAL)).vehicle
+  for alpha_deg in (2.0, 10.0, 30.0):
+    a = math.radians(alpha_deg)
+    v = np.array([math.sin(a), 0.0, math.cos(a)]) * 200.0
+    alpha, ex, ey, _ = angle_of_attack(*v)
+    mach = 0.6
+    w = body_axis_wrench(veh.c_t(alpha, mach), veh.c_n(alpha, mach), 0.0, 1.0, 0.0, ex, ey)
+    m_cm = transfer(w[:3], (0.0, 0.0, 0.0), veh.x_cp(alpha, mach))
+    assert veh.x_cp(alpha, mach) < 0
+    assert _restoring(m_cm, v) > 0
