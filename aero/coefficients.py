@@ -2,8 +2,9 @@
 
 Frame: the body frame of the paper (`../shared/design/equations.md`, "Frames and symbols"):
 z on the symmetry axis, pointing in the direction of travel in a stable descent (the canopy's
-z1 toward the confluence point, the SPV's z3 toward the nose). The air-relative velocity of the
-aerodynamic reference point in that frame is (U, V, W).
+z1 toward the confluence point, the SPV's z3 toward the nose). (U, V, W) is the air-relative
+velocity in that frame that the angle of attack is taken from (the caller chooses the point: the
+paper uses the centre of mass).
 
 Angles: total angle of attack alpha = atan2(sqrt(U^2 + V^2), W), in [0, pi]; alpha = 0 is
 travel along +z. The crossflow direction is e = (U, V) / sqrt(U^2 + V^2) (the paper's

@@ -44,6 +44,14 @@ class Mortar:
     """Stroke force magnitude (N)."""
     return self.impulse / self.stroke_time
 
+  def steps(self, dt: float) -> int:
+    """Number of whole steps of length dt (s) in the stroke (at least 1)."""
+    return max(1, int(round(self.stroke_time / dt)))
+
+  def step_force(self, dt: float) -> float:
+    """Force (N) held over `steps(dt)` whole steps, so that the impulse is exactly J."""
+    return self.impulse / (self.steps(dt) * dt)
+
   def force_at(self, t: float) -> float:
     """Force magnitude (N) at time t (s): F during [t_fire, t_fire + stroke_time), else 0."""
     if self.t_fire <= t < self.t_fire + self.stroke_time:

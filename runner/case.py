@@ -18,7 +18,8 @@ Format (every key is listed in `SCHEMA` below with its dimension and limits; the
   [spv.aero]     alpha {unit, values}, mach [..], C_T [[..]], C_N [[..]], x_cp {unit, values}:
                  2-D tables, one row per alpha, one column per Mach number
   [parachute]    nominal_diameter, mass, inertia, confluence_distance, aero_reference,
-                 moment_reference_length
+                 moment_reference_length, angle_of_attack_at ("centre_of_mass", the paper's,
+                 or "reference_point")
   [parachute.stages.bag|reefed|full]
                  reference_area, alpha {unit, values}, C_T, C_N, C_M [..] (one per alpha);
                  reefed and full also fill_constant and growth_exponent
@@ -118,6 +119,8 @@ SCHEMA = Section({
         "confluence_distance": Quantity(dim=L, gt=0.0),
         "aero_reference": Quantity(dim=L),
         "moment_reference_length": Quantity(dim=L, gt=0.0),
+        "angle_of_attack_at": Choice(default="centre_of_mass",
+                                     options=("centre_of_mass", "reference_point")),
         "stages": Section({"bag": _stage(False), "reefed": _stage(True), "full": _stage(True)},
                           doc="tables bag, reefed and full"),
         "apparent_mass": Section({

@@ -10,7 +10,9 @@ Callbacks are process-global in MuJoCo and break model compilation while install
 them only through `installed(...)`, a context manager around a run.
 
 Angles of attack use the velocity of each body's centre of mass relative to the air, as the
-paper does ([5]-[9], [25]-[29]); there is no wind yet, so that is the inertial velocity.
+paper does ([5]-[9], [25]-[29]); there is no wind yet, so that is the inertial velocity. For the
+canopy, `parachute.angle_of_attack_at = "reference_point"` uses the velocity of the aerodynamic
+reference point instead, which adds the pitch damping of the vent's own motion.
 """
 
 from __future__ import annotations
@@ -42,6 +44,22 @@ def installed(callback):
     mujoco.set_mjcb_passive(None)
 
 
+class BlendedStage:
+  """A part-filled canopy frozen at blend weight w between stages a and b (same interface as
+  StageCoefficients): the starting point of a filling that interrupts another."""
+
+  def __init__(self, a, b, w: float):
+    self.a, self.b, self.w = a, b, w
+    self.name = f"{a.name}->{b.name}@{w:.2f}"
+    self.drag_area = a.drag_area + w * (b.drag_area - a.drag_area)
+
+  def coefficients_times_area(self, alpha: float) -> tuple[float, float, float]:
+    ta, na, ma = self.a.coefficients_times_area(alpha)
+    tb, nb, mb = self.b.coefficients_times_area(alpha)
+    w = self.w
+    return ta + w * (tb - ta), na + w * (nb - na), ma + w * (mb - ma)
+
+
 class CanopyState:
   """What the sequence tells the callback about the canopy: the stages and the filling.
 
@@ -58,7 +76,10 @@ class CanopyState:
     self.aero_on = False
 
   def start_filling(self, to_stage: StageCoefficients, filling: Filling) -> None:
-    self.stage_a, self.stage_b, self.filling = self.stage_b, to_stage, filling
+    """Fills from the canopy as it is at filling.t0 (part-filled if a filling is under way)."""
+    w, _ = self.blend(filling.t0)
+    start = self.stage_b if w >= 1.0 else BlendedStage(self.stage_a, self.stage_b, w)
+    self.stage_a, self.stage_b, self.filling = start, to_stage, filling
 
   def blend(self, t: float) -> tuple[float, float]:
     """(w, dw/dt) of stage_b at time t."""
@@ -113,6 +134,10 @@ class ForceModel:
     self.z_ref = aero_reference
     self.capture = False
     self.snap: dict = {}
+    #: mortar force magnitude (N) for the coming step, set by the runner: the stroke is decided
+    #: per step, not per RK4 stage, so that its impulse does not depend on how d.time rounds.
+    self.mortar_force = 0.0
+    self.aoa_at_reference = False
 
   def __call__(self, m, d) -> None:
     t = d.time
@@ -122,7 +147,7 @@ class ForceModel:
 
     # --- SPV: body axes, air data, aerodynamics ([24]-[30]) --------------------------------
     R3 = d.xmat[self.spv].tolist()
-    z3 = d.xpos[self.spv, 2]
+    z3 = float(d.xpos[self.spv, 2])
     v3 = qv[so:so + 3].tolist()
     rho3, a3 = self.atm.density_and_sound_speed(z3)
     u3 = R3[0] * v3[0] + R3[3] * v3[1] + R3[6] * v3[2]
@@ -145,14 +170,18 @@ class ForceModel:
 
     # --- Parachute: stage blend, aerodynamics, apparent mass ([3]-[23]) --------------------
     R1 = d.xmat[self.chute].tolist()
-    z1 = d.xpos[self.chute, 2]
+    z1 = float(d.xpos[self.chute, 2])
     v1 = qv[co:co + 3].tolist()
     w1 = qv[co + 3:co + 6].tolist()
     rho1, a1 = self.atm.density_and_sound_speed(z1)
     u1 = R1[0] * v1[0] + R1[3] * v1[1] + R1[6] * v1[2]
     vv1 = R1[1] * v1[0] + R1[4] * v1[1] + R1[7] * v1[2]
     ww1 = R1[2] * v1[0] + R1[5] * v1[1] + R1[8] * v1[2]
-    alpha1, ex1, ey1, speed1 = angle_of_attack(u1, vv1, ww1)
+    if self.aoa_at_reference:  # velocity of the reference point (0, 0, z_ref): v + w x r
+      zr = self.z_ref
+      alpha1, ex1, ey1, speed1 = angle_of_attack(u1 + w1[1] * zr, vv1 - w1[0] * zr, ww1)
+    else:
+      alpha1, ex1, ey1, speed1 = angle_of_attack(u1, vv1, ww1)
     q1 = 0.5 * rho1 * speed1 * speed1
     can = self.canopy
     wgt, wdot = can.blend(t)
@@ -180,7 +209,7 @@ class ForceModel:
     fw1 = _to_world(R1, fb1)
 
     # --- Mortar reaction: -F z3 on the pack, +F z3 on the SPV --------------------------------
-    fm = self.mortar.force_at(t)
+    fm = self.mortar_force
     ax, ay, az = R3[2], R3[5], R3[8]
 
     qf[so] += fw3[0] + fm * ax
@@ -206,8 +235,8 @@ class ForceModel:
 
     # --- Riser: MuJoCo applies K max(0, L - L0); the clamped damping is added here ---------
     tid = self.tendon
-    length = d.ten_length[tid]
-    rate = d.ten_velocity[tid]
+    length = float(d.ten_length[tid])
+    rate = float(d.ten_velocity[tid])
     tension, elastic, damp = riser_law.tension(self.k, length, self.l0, self.c, rate)
     if damp != 0.0:
       riser_law.apply_tendon_force(m, d, tid, damp)

@@ -10,8 +10,12 @@ Phases, in order:
   full             full open, until aft cover release or the end time.
 A run also ends when the SPV reaches the ground (altitude 0, sea level): event ground_impact.
 Scheduled times (disreef, release) take effect at the first step boundary at or after them;
-line stretch is found between steps and its time interpolated, so the filling starts from the
-interpolated time (at most one step of latency in the force, none in the schedule).
+line stretch is found between steps from the start-of-step states and its time interpolated, so
+the filling is scheduled from the interpolated time (the force lags it by up to two steps, 2 ms
+at the default step, against a filling time of about 0.1 s).
+If the disreef time comes before line stretch (a slow deployment), the event
+`disreef_before_line_stretch` is raised and the canopy fills straight to full open at line
+stretch. A disreef during the reefed filling fills from the part-filled canopy.
 
 Peak riser tensions, per phase window:
   snatch            the first local maximum of tension after line stretch; its window closes
@@ -67,6 +71,7 @@ class Sequence:
   _prev: dict | None = None
   _snatch: str = "closed"  # "rising" to the first maximum, "falling" to the next minimum
   _last_tension: float = 0.0
+  _disreef_early: bool = False
 
   def event(self, name: str, t: float, **detail) -> dict:
     ev = {"name": name, "t_s": t, **detail}
@@ -103,11 +108,17 @@ class Sequence:
       else:
         t_ls = t
       v = snap["parachute"]["speed"]
-      fl = self._fill("reefed", t_ls, v)
+      to = "full" if self._disreef_early else "reefed"
+      fl = self._fill(to, t_ls, v)
       self.phase = "reefed_inflation"
       self._snatch = "rising"
       new.append(self.event("line_stretch", t_ls, parachute_airspeed_m_s=v,
                             filling_time_s=fl.t_f))
+    if self.phase == "bag" and not self._disreef_early and t_next >= self.disreef - 1e-9:
+      self._disreef_early = True
+      new.append(self.event("disreef_before_line_stretch", t_next))
+    if self.phase == "reefed_inflation" and self._disreef_early:
+      self.phase = "full_inflation"
     if self.phase == "reefed_inflation" and t_next >= self.canopy.filling.end():
       self.phase = "reefed"
       new.append(self.event("reefed_open", self.canopy.filling.end()))

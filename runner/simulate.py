@@ -101,12 +101,13 @@ class Simulation:
         riser_damping=self.riser_damping, parachute_aero=c.switches.parachute_aero,
         spv_aero=c.switches.spv_aero, moment_reference_length=p.moment_reference_length,
         aero_reference=p.aero_reference)
+    self.forces.aoa_at_reference = p.angle_of_attack_at == "reference_point"
     self.sequence = Sequence(
         canopy=self.canopy, stages=self.stages,
         fill={n: (getattr(p.stages, n).fill_constant, getattr(p.stages, n).growth_exponent)
               for n in ("reefed", "full")},
         nominal_diameter=p.nominal_diameter, unstretched_length=c.riser.unstretched_length,
-        stroke_end=c.mortar.stroke_time, disreef=c.sequence.disreef,
+        stroke_end=self.mortar.steps(c.run.timestep) * c.run.timestep, disreef=c.sequence.disreef,
         release=c.sequence.aft_cover_release, end_time=c.run.end_time)
     self._set_initial_state()
 
@@ -177,10 +178,12 @@ class Simulation:
                                 "mujoco_version": mujoco.__version__, "case": c.name,
                                 "case_file": c.path, "integrator": c.run.integrator,
                                 "timestep_s": dt, "world_frame": "x down-range, y left, z up"})
-    seq.event("mortar_fire", 0.0, mortar_force_N=self.mortar.force,
+    seq.event("mortar_fire", 0.0, mortar_force_N=self.mortar.step_force(dt),
               impulse_N_s=self.mortar.impulse)
     if log:
       log.write("/events", 0.0, seq.events[-1])
+    mortar_steps = self.mortar.steps(dt)
+    mortar_f = self.mortar.step_force(dt)
     wall0 = time.perf_counter()
     last_progress = wall0
     steps = 0
@@ -190,6 +193,7 @@ class Simulation:
       with installed(fm):
         while not seq.done:
           fm.capture = True
+          fm.mortar_force = mortar_f if steps < mortar_steps else 0.0
           try:
             mujoco.mj_step(m, d)
           except Exception as err:  # raised inside the force callback
@@ -198,9 +202,10 @@ class Simulation:
           steps += 1
           snap = fm.snap
           self._check(snap)
+          phase = seq.phase  # the phase during the step just taken
           new = seq.advance(snap, d.time)
           if log and (steps - 1) % log_every == 0:
-            self._log_state(log, snap, seq.phase)
+            self._log_state(log, snap, phase)
           if log:
             for ev in new:
               log.write("/events", ev["t_s"], ev)
