@@ -6,7 +6,9 @@ muzzle velocity is the pack's velocity *relative to the tube* when it leaves, so
 
     J = mu v_muzzle,   mu = m_pack m_spv / (m_pack + m_spv),
 
-and chutedyn applies a constant force F = J / t_stroke. (The vehicle recoils by J / m_spv.)
+and chutedyn applies a constant force F = J / (k dt) over the k = round(t_stroke / dt) whole
+steps of the stroke, so the impulse is exact whatever the step. (The vehicle recoils by
+J / m_spv.)
 Frame: the force on the pack is -F z3, on the SPV +F z3, both on the SPV axis, so the mortar
 puts no moment on the SPV. During the stroke the pack is inside the tube and feels no air.
 """
@@ -24,14 +26,12 @@ class Mortar:
     muzzle_velocity: pack speed relative to the tube at the muzzle (m/s).
     stroke_time: duration of the stroke (s).
     pack_mass, vehicle_mass: the two masses (kg).
-    t_fire: time of mortar fire (s).
   """
 
   muzzle_velocity: float
   stroke_time: float
   pack_mass: float
   vehicle_mass: float
-  t_fire: float = 0.0
 
   @property
   def impulse(self) -> float:
@@ -51,9 +51,3 @@ class Mortar:
   def step_force(self, dt: float) -> float:
     """Force (N) held over `steps(dt)` whole steps, so that the impulse is exactly J."""
     return self.impulse / (self.steps(dt) * dt)
-
-  def force_at(self, t: float) -> float:
-    """Force magnitude (N) at time t (s): F during [t_fire, t_fire + stroke_time), else 0."""
-    if self.t_fire <= t < self.t_fire + self.stroke_time:
-      return self.force
-    return 0.0

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -144,10 +143,6 @@ class Simulation:
       t = snap.get("t", d.time)
       raise Diverged(f"simulation diverged at t = {t:.4f} s in phase "
                      f"'{self.sequence.phase}': {what}", t, self.sequence.phase, snap)
-    z = snap["spv"]["speed"] if snap else 0.0
-    if not math.isfinite(z):
-      raise Diverged(f"non-finite SPV speed at t = {snap['t']:.4f} s", snap["t"],
-                     self.sequence.phase, snap)
 
   def run(self, out_dir: str | os.PathLike | None = None, progress=None) -> dict:
     """Steps the case to its end. Writes run.mcap and summary.json when out_dir is given.

@@ -11,4 +11,5 @@ def test_impulse_gives_the_muzzle_velocity_relative_to_the_tube():
   dv_spv = mo.impulse / mo.vehicle_mass
   assert dv_pack + dv_spv == pytest.approx(36.576, rel=1e-12)
   assert mo.force * mo.stroke_time == pytest.approx(mo.impulse)
-  assert mo.force_at(0.0) == mo.force and mo.force_at(0.02) == 0.0
+  for dt in (1e-3, 3e-3, 7e-3):  # the stroke rounds to whole steps; the impulse stays exact
+    assert mo.step_force(dt) * mo.steps(dt) * dt == pytest.approx(mo.impulse, rel=1e-12)
