@@ -30,7 +30,7 @@ the normal force acting at the vent gives exactly the paper's moment about the c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from aero.tables import Table1D, Table2D
 
@@ -92,11 +92,10 @@ class StageCoefficients:
   c_t: Table1D
   c_n: Table1D
   c_m: Table1D
+  drag_area: float = field(init=False)  # steady drag area S C_T(0) (m^2), read every RK4 stage
 
-  @property
-  def drag_area(self) -> float:
-    """Steady drag area S C_T(0) (m^2)."""
-    return self.reference_area * self.c_t(0.0)
+  def __post_init__(self) -> None:
+    self.drag_area = self.reference_area * self.c_t(0.0)
 
   def coefficients_times_area(self, alpha: float) -> tuple[float, float, float]:
     """(S C_T, S C_N, S C_M) at alpha (m^2)."""
