@@ -180,3 +180,40 @@ class AddedMassInjector:
     qf[o + 4] += gy
     qf[o + 5] += gz
     return (fx, fy, fz), (gx, gy, gz)
+
+
+# --- Energy of the air moved with the canopy ------------------------------------------------
+# The apparent-mass wrench on the body, in body axes, is F = -M_A (dv/dt + w x v) + f and
+# G = -I_A dw/dt + g, with f, g the velocity terms `inject` returns (MuJoCo's translational
+# acceleration is R^T a = dv/dt + w x v). Its power is therefore
+#   P = -d/dt T_f + I,   T_f = v.M_A v / 2 + w.I_A w / 2,
+#   I = v.dM_A v / 2 + w.dI_A w / 2 - v.M_A (w x v) + v.f + w.g,
+# so the energy the apparent mass takes from the body over a window is Delta T_f - integral(I).
+# For the Kirchhoff form I = -(v.dM_A v + w.dI_A w) / 2: growing apparent mass costs energy
+# (the air is set in motion), and a constant one conserves T + T_f. The paper's form has no
+# such closed form, hence the general expression.
+
+
+def fluid_kinetic_energy(vb, w, masses) -> float:
+  """T_f (J): kinetic energy of the apparent mass, for body-frame vb (m/s) and w (rad/s)."""
+  ma, mn, ia, inn = masses[:4]
+  u, v, ww = vb
+  p, q, r = w
+  return 0.5 * (mn * (u * u + v * v) + ma * ww * ww + inn * (p * p + q * q) + ia * r * r)
+
+
+def power_flux(vb, w, masses, f, g) -> float:
+  """I (W): the part of the apparent-mass power that is not -dT_f/dt (see above).
+
+  Args:
+    vb, w: body-frame velocity (m/s) and angular velocity (rad/s), 3 floats each.
+    masses: the 8-tuple of ApparentMassLaw.evaluate.
+    f, g: the velocity-term force (N) and moment (N m) that `inject` applied, body frame.
+  """
+  ma, mn, ia, inn, dma, dmn, dia, dinn = masses
+  u, v, ww = vb
+  p, q, r = w
+  wxv = (q * ww - r * v, r * u - p * ww, p * v - q * u)
+  return (0.5 * (dmn * (u * u + v * v) + dma * ww * ww + dinn * (p * p + q * q) + dia * r * r)
+          - (mn * u * wxv[0] + mn * v * wxv[1] + ma * ww * wxv[2])
+          + u * f[0] + v * f[1] + ww * f[2] + p * g[0] + q * g[1] + r * g[2])

@@ -1,22 +1,42 @@
-"""The riser: a tension-only elastic line with clamped damping.
+"""The riser: a tension-only line with a load-elongation law, damping, break-ties and a ripstitch.
 
-Force law ([48] of the paper, made one-sided; `../shared/design/equations.md` [37]-[49]):
+Force law ([48] of the paper made one-sided, `../shared/design/equations.md` [37]-[49], with the
+energy attenuators of physics-data.md §5.4):
 
-    T = max(0, K (L - L0) + c dL/dt)   if L > L0,   else 0,
+    x = L - L0,   eps = x / L_ref,   T = min(T_b(eps) + T_d, cap)   if x > 0,   else 0,
 
-with K = EA / L0 the axial stiffness of the unstretched riser (N/m), L the length of the riser
-path (m), L0 its unstretched length (m) and c a viscous damping coefficient (N s/m). T > 0 is
-tension: it pulls the two ends toward each other along the path.
+with L the length of the riser path (m) and T > 0 a tension that pulls the two ends toward each
+other along the path.
 
-In MuJoCo the elastic part is the spatial tendon's dead-band spring (`springlength="0 L0"`,
-`stiffness="K"`), which is exactly K max(0, L - L0) and adds no constraint. MuJoCo's own tendon
-damping acts in the dead band too (a slack riser would push), so the damping is added here, in
-the callback, and clamped so that the total stays >= 0 (mujoco-notes.md §1).
+* L_ref, the loaded length, is the full unstretched length less the loops still stowed under
+  unbroken break-ties: it is the length that strains. L0 = L_ref + the torn ripstitch length:
+  a torn ripstitch lengthens the riser without making it more compliant.
+* T_b(eps), the backbone: EA eps (linear, EA in N), or a measured load-strain table (nylon,
+  Kevlar), interpolated linearly, extrapolated along its last segment.
+* T_d, the damping: viscous, c dL/dt, clamped so that T >= 0; and/or hysteresis: unloading
+  follows a lower curve, T_b (1 - h (1 - tanh(eps_dot / eps_dot_0)) / 2), which gives T_b when
+  loading fast, (1 - h) T_b when unloading fast, and a smooth change between the two.
+* cap, the attenuators in series: the strength of the next unbroken break-tie (ties break in
+  order), and the ripstitch's tear force while its stroke lasts.
+
+The attenuators are rigid-plastic elements. Between steps (`Riser.update`, called with the true
+state at the start of each step) the stretch beyond x_c = T_b^-1(cap) is the element's slip:
+  - a break-tie whose slip is > 0 breaks: it releases its stowed length (L_ref and L0 grow by it)
+    and absorbs the elastic energy stored up to x_c plus cap times the slip (a massless riser
+    cannot give back what it held);
+  - a ripstitch tears by the slip (up to the stroke left) and absorbs cap times the torn length.
+Inside a step the tension never exceeds the cap, so each tie breaks at its strength and a
+tearing ripstitch holds its tear force, whatever the time step.
+
+Sources: Knacke, NWC TP 6575 §5 (energy attenuators); physics-data.md §5.1 (snatch), §5.4.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
+
+import numpy as np
 
 
 def stiffness(axial_stiffness: float, unstretched_length: float) -> float:
@@ -36,23 +56,221 @@ def damping_coefficient(ratio: float, k: float, m1: float, m2: float) -> float:
   return 2.0 * ratio * math.sqrt(k * mu)
 
 
-def tension(k: float, length: float, unstretched: float, c: float,
-            rate: float) -> tuple[float, float, float]:
-  """Riser tension.
+class Backbone:
+  """Loading curve T_b(eps) of the riser material (N against strain), with its energy integral.
 
   Args:
-    k: spring constant (N/m).
-    length: current path length L (m); unstretched: L0 (m).
-    c: damping coefficient (N s/m); rate: dL/dt (m/s).
-  Returns:
-    (total T, elastic K (L - L0), damping part) in N; all 0 when slack, T >= 0 always.
+    strain: strain breakpoints (-), strictly increasing, starting at 0; shape (n,).
+    load: tension at each breakpoint (N), starting at 0, strictly increasing; shape (n,).
+  A linear material is Backbone([0, 1], [0, EA]).
   """
-  x = length - unstretched
-  if x <= 0.0:
-    return 0.0, 0.0, 0.0
-  fk = k * x
-  fd = max(c * rate, -fk)
-  return fk + fd, fk, fd
+
+  def __init__(self, strain, load):
+    self.strain = np.asarray(strain, dtype=float)
+    self.load = np.asarray(load, dtype=float)
+    if self.strain[0] != 0.0 or self.load[0] != 0.0:
+      raise ValueError("load curve must start at (0, 0)")
+    if np.any(np.diff(self.strain) <= 0) or np.any(np.diff(self.load) <= 0):
+      raise ValueError("load curve must increase strictly in strain and load")
+    seg = 0.5 * np.diff(self.strain) * (self.load[1:] + self.load[:-1])
+    self._energy = np.concatenate(([0.0], np.cumsum(seg)))  # integral of T_b d eps
+    self._s = self.strain.tolist()
+    self._f = self.load.tolist()
+    self.slope0 = self._f[1] / self._s[1]  # EA at small strain (N)
+
+  @classmethod
+  def linear(cls, axial_stiffness: float) -> "Backbone":
+    return cls([0.0, 1.0], [0.0, axial_stiffness])
+
+  def _seg(self, eps: float) -> int:
+    s = self._s
+    i = 0
+    n = len(s) - 2
+    while i < n and eps > s[i + 1]:
+      i += 1
+    return i
+
+  def tension(self, eps: float) -> float:
+    """T_b (N) at strain eps >= 0."""
+    i = self._seg(eps)
+    s, f = self._s, self._f
+    return f[i] + (f[i + 1] - f[i]) * (eps - s[i]) / (s[i + 1] - s[i])
+
+  def strain_at(self, tension: float) -> float:
+    """The strain at which T_b = tension (N), the inverse of `tension`."""
+    f, s = self._f, self._s
+    i = 0
+    n = len(f) - 2
+    while i < n and tension > f[i + 1]:
+      i += 1
+    return s[i] + (s[i + 1] - s[i]) * (tension - f[i]) / (f[i + 1] - f[i])
+
+  def energy(self, eps: float) -> float:
+    """Integral of T_b d eps from 0 to eps (N); times L_ref it is the stored energy (J)."""
+    if eps <= 0.0:
+      return 0.0
+    i = self._seg(eps)
+    s = self._s
+    return float(self._energy[i]) + 0.5 * (eps - s[i]) * (self._f[i] + self.tension(eps))
+
+
+@dataclass
+class BreakTie:
+  """A tie of `strength` (N) holding a stowed loop of `length` (m) of riser."""
+  strength: float
+  length: float
+
+
+@dataclass
+class Ripstitch:
+  """A section that tears at `force` (N) over `stroke` (m)."""
+  force: float
+  stroke: float
+
+
+@dataclass
+class Riser:
+  """Riser state and force law (see the module docstring).
+
+  Attributes:
+    length: full unstretched length, all loops released, nothing torn (m).
+    backbone: the material's loading curve.
+    damping: viscous coefficient c (N s/m).
+    hysteresis: h, fraction of the backbone lost when unloading (0 <= h < 1).
+    hysteresis_rate: eps_dot_0, the strain rate of the loading/unloading change (1/s).
+    ties: break-ties, in the order they break.
+    ripstitch: a Ripstitch, or None.
+  State (SI): broken (ties broken so far), torn (m), energies absorbed so far (J):
+  tie_energy, rip_energy; and `events`, appended by update().
+  """
+
+  length: float
+  backbone: Backbone
+  damping: float = 0.0
+  hysteresis: float = 0.0
+  hysteresis_rate: float = 1.0
+  ties: list = field(default_factory=list)
+  ripstitch: Ripstitch | None = None
+  broken: int = 0
+  torn: float = 0.0
+  tie_energy: float = 0.0
+  rip_energy: float = 0.0
+
+  def __post_init__(self):
+    stowed = sum(t.length for t in self.ties)
+    if stowed >= self.length:
+      raise ValueError("break-tie loops must be shorter in total than the riser")
+    self._stowed = stowed
+    self._set_cap()
+
+  # --- state ----------------------------------------------------------------------------
+  @property
+  def loaded_length(self) -> float:
+    """L_ref (m): the length that strains."""
+    return self.length - self._stowed
+
+  @property
+  def unstretched(self) -> float:
+    """L0 (m): the path length at which the riser comes taut."""
+    return self.length - self._stowed + self.torn
+
+  def _set_cap(self) -> None:
+    caps = []
+    self.cap_source = None
+    if self.broken < len(self.ties):
+      caps.append((self.ties[self.broken].strength, "break_tie"))
+    rs = self.ripstitch
+    if rs is not None and self.torn < rs.stroke:
+      caps.append((rs.force, "ripstitch"))
+    if caps:
+      self.cap, self.cap_source = min(caps)
+    else:
+      self.cap = math.inf
+
+  @property
+  def stiffness(self) -> float:
+    """Small-strain spring constant EA / L_ref (N/m)."""
+    return self.backbone.slope0 / self.loaded_length
+
+  # --- force law (no state change: called at every integrator stage) ---------------------
+  def tension(self, length: float, rate: float) -> tuple[float, float, float]:
+    """Riser tension at path length `length` (m) and rate dL/dt `rate` (m/s).
+
+    Returns:
+      (T, T_e, T - T_e) in N: the tension, its elastic part (the backbone, capped), and the
+      damping part (viscous plus hysteresis, which is < 0 when unloading). All 0 when slack.
+    """
+    x = length - self.unstretched
+    if x <= 0.0:
+      return 0.0, 0.0, 0.0
+    lref = self.loaded_length
+    eps = x / lref
+    tb = self.backbone.tension(eps)
+    t = tb
+    if self.hysteresis > 0.0:
+      t = tb * (1.0 - 0.5 * self.hysteresis * (1.0 - math.tanh(rate / lref /
+                                                                 self.hysteresis_rate)))
+    t = max(0.0, t + self.damping * rate)
+    cap = self.cap
+    te = min(tb, cap)
+    if t > cap:
+      t = cap
+    return t, te, t - te
+
+  def stored_energy(self, length: float) -> float:
+    """Elastic energy held by the riser (J) at path length `length` (m), up to the cap."""
+    x = length - self.unstretched
+    if x <= 0.0:
+      return 0.0
+    lref = self.loaded_length
+    eps = x / lref
+    if self.cap < math.inf:
+      eps = min(eps, self.backbone.strain_at(self.cap))
+    return lref * self.backbone.energy(eps)
+
+  # --- attenuators (called with the true state at the start of each step) -----------------
+  def update(self, length: float, rate: float, t: float) -> list[dict]:
+    """Breaks ties and tears the ripstitch by the slip at path length `length` (m), rate
+    `rate` (m/s) and time t (s).
+
+    Returns:
+      Events as dicts: {"name": "break_tie", "index", "strength_N", "tension_N" (the tension
+      as it broke), "released_m", "energy_J"}, {"name": "ripstitch_start" | "ripstitch_end",
+      "torn_m"}; each with "t_s".
+    """
+    events = []
+    for _ in range(len(self.ties) + 2):
+      if self.cap == math.inf:
+        break
+      x = length - self.unstretched
+      lref = self.loaded_length
+      xc = lref * self.backbone.strain_at(self.cap)
+      slip = x - xc
+      if slip <= 0.0:
+        break
+      if self.cap_source == "break_tie":
+        tie = self.ties[self.broken]
+        e = lref * self.backbone.energy(xc / lref) + self.cap * slip
+        tension = self.tension(length, rate)[0]
+        self.tie_energy += e
+        self.broken += 1
+        self._stowed -= tie.length
+        events.append({"name": "break_tie", "t_s": t, "index": self.broken,
+                       "strength_N": tie.strength, "tension_N": tension,
+                       "released_m": tie.length, "energy_J": e})
+      else:
+        rs = self.ripstitch
+        if self.torn == 0.0:
+          events.append({"name": "ripstitch_start", "t_s": t, "torn_m": 0.0,
+                         "tension_N": self.tension(length, rate)[0]})
+        dtorn = min(slip, rs.stroke - self.torn)
+        self.torn += dtorn
+        self.rip_energy += rs.force * dtorn
+        if self.torn >= rs.stroke - 1e-12:
+          self.torn = rs.stroke
+          events.append({"name": "ripstitch_end", "t_s": t, "torn_m": self.torn})
+      self._set_cap()
+    return events
 
 
 def apply_tendon_force(m, d, tendon_id: int, force: float) -> None:

@@ -9,7 +9,8 @@ Format (every key is listed in `SCHEMA` below with its dimension and limits; the
                                      override the base's, table by table, key by key
 
   [run]          timestep, integrator, log_rate, end_time (optional; default: aft cover release)
-  [switches]     gravity, parachute_aero, spv_aero, apparent_mass: verification switches
+  [switches]     gravity, parachute_aero, spv_aero, apparent_mass: verification switches;
+                 fixed_stage ("none", or a stage held from mortar exit on, with no filling)
   [atmosphere]   model
   [initial]      altitude, speed, flight_path_angle, attitude, pitch_rate, roll_rate
   [sequence]     disreef, aft_cover_release (a time, or false: never)
@@ -19,14 +20,21 @@ Format (every key is listed in `SCHEMA` below with its dimension and limits; the
                  2-D tables, one row per alpha, one column per Mach number
   [parachute]    nominal_diameter, mass, inertia, confluence_distance, aero_reference,
                  moment_reference_length, angle_of_attack_at ("centre_of_mass", the paper's,
-                 or "reference_point")
+                 or "reference_point"), inflation ("time": t_f = n D0 / v fixed when filling
+                 starts, the paper's; "distance": filling ends after n D0 of air travelled)
   [parachute.stages.bag|reefed|full]
                  reference_area, alpha {unit, values}, C_T, C_N, C_M [..] (one per alpha);
-                 reefed and full also fill_constant and growth_exponent
+                 reefed and full also fill_constant, growth_exponent, overshoot (C_x, peak
+                 drag area over the steady one) and overshoot_decay (fraction of the filling)
   [parachute.apparent_mass]
                  form, inflated_radius_ratio, k_axial, k_normal, k_inertia_axial,
                  k_inertia_normal
-  [riser]        unstretched_length, axial_stiffness, damping_ratio
+  [riser]        unstretched_length, damping_ratio, and either axial_stiffness (EA, linear) or
+                 [riser.load_curve] strain [..], load {unit, values}; optional hysteresis
+                 (fraction lost unloading) and hysteresis_rate (strain rate of the change)
+  [riser.break_ties]  enabled, strength {unit, values}, released_length {unit, values}: one
+                 entry per tie, in the order they break (aero/riser.py)
+  [riser.ripstitch]   enabled, tear_force, stroke
 
 Angles are measured as documented in aero/coefficients.py; `initial.attitude` is the angle of
 the SPV axis from its velocity, in the vertical (X3Z3) plane: 0 nose-first, 180 base-first.
@@ -61,6 +69,10 @@ def _stage(inflating: bool) -> Section:
   if inflating:
     f["fill_constant"] = Number(gt=0.0, doc="Knacke's n in t_f = n D0 / v")
     f["growth_exponent"] = Number(default=1.0, gt=0.0, doc="j in CdS ~ (t/t_f)^j")
+    f["overshoot"] = Number(default=1.0, ge=1.0, le=3.0,
+                            doc="C_x: peak drag area at the end of filling over the steady one")
+    f["overshoot_decay"] = Number(default=0.5, gt=0.0,
+                                  doc="the overshoot's decay, as a fraction of the filling")
   return Section(f, doc="a canopy stage: reference_area, alpha, C_T, C_N, C_M")
 
 
@@ -78,6 +90,7 @@ SCHEMA = Section({
         "parachute_aero": Flag(default=True),
         "spv_aero": Flag(default=True),
         "apparent_mass": Flag(default=True),
+        "fixed_stage": Choice(default="none", options=("none", "bag", "reefed", "full")),
     }, optional=True),
     "atmosphere": Section({"model": Choice(default="USSA76", options=("USSA76",))}),
     "initial": Section({
@@ -121,6 +134,7 @@ SCHEMA = Section({
         "moment_reference_length": Quantity(dim=L, gt=0.0),
         "angle_of_attack_at": Choice(default="centre_of_mass",
                                      options=("centre_of_mass", "reference_point")),
+        "inflation": Choice(default="time", options=("time", "distance")),
         "stages": Section({"bag": _stage(False), "reefed": _stage(True), "full": _stage(True)},
                           doc="tables bag, reefed and full"),
         "apparent_mass": Section({
@@ -134,8 +148,24 @@ SCHEMA = Section({
     }),
     "riser": Section({
         "unstretched_length": Quantity(dim=L, gt=0.0),
-        "axial_stiffness": Quantity(dim=FORCE, gt=0.0),
+        "axial_stiffness": QuantityOrOff(dim=FORCE, default=False, gt=0.0),
         "damping_ratio": Number(ge=0.0, lt=10.0),
+        "hysteresis": Number(default=0.0, ge=0.0, lt=1.0),
+        "hysteresis_rate": Quantity(dim=RATE, default="1 1/s", gt=0.0),
+        "load_curve": Section({
+            "strain": Array(ge=0.0, doc="strain breakpoints, from 0"),
+            "load": UnitArray(dim=FORCE, ge=0.0, doc="tension at each strain"),
+        }, optional=True, doc="measured load-elongation curve"),
+        "break_ties": Section({
+            "enabled": Flag(default=True),
+            "strength": UnitArray(dim=FORCE, gt=0.0, doc="breaking strength of each tie"),
+            "released_length": UnitArray(dim=L, gt=0.0, doc="stowed length each tie releases"),
+        }, optional=True, doc="ties in the order they break"),
+        "ripstitch": Section({
+            "enabled": Flag(default=True),
+            "tear_force": Quantity(dim=FORCE, gt=0.0),
+            "stroke": Quantity(dim=L, gt=0.0),
+        }, optional=True),
     }),
 })
 
@@ -238,8 +268,39 @@ def _cross_checks(c, origins: dict, top: str) -> None:
   if c.run.log_rate > 1.0 / c.run.timestep + 1e-9:
     problems.append((where("run.log_rate"), "run.log_rate",
                      f"must not exceed the step rate {1.0 / c.run.timestep:g} Hz"))
+  _riser_checks(c, problems, where)
   if problems:
     raise CaseError(problems)
+
+
+def _riser_checks(c, problems: list, where) -> None:
+  r = c.riser
+  lc = r.load_curve
+  if (r.axial_stiffness is None) == (lc is None):
+    problems.append((where("riser.axial_stiffness"), "riser.axial_stiffness",
+                     "give exactly one of riser.axial_stiffness (linear EA) and the table "
+                     "riser.load_curve"))
+  if lc is not None:
+    if lc.strain.size != lc.load.size or lc.strain.size < 2:
+      problems.append((where("riser.load_curve.load"), "riser.load_curve.load",
+                       f"needs one load per strain (>= 2 points), got {lc.load.size} loads "
+                       f"for {lc.strain.size} strains"))
+    elif (lc.strain[0] != 0.0 or lc.load[0] != 0.0 or np.any(np.diff(lc.strain) <= 0)
+          or np.any(np.diff(lc.load) <= 0)):
+      problems.append((where("riser.load_curve.strain"), "riser.load_curve",
+                       "must start at strain 0, load 0 and increase strictly in both"))
+  bt = r.break_ties
+  if bt is not None:
+    if bt.strength.size != bt.released_length.size:
+      problems.append((where("riser.break_ties.released_length"),
+                       "riser.break_ties.released_length",
+                       f"has {bt.released_length.size} entries, expected one per tie "
+                       f"({bt.strength.size} strengths)"))
+    elif bt.enabled and bt.released_length.sum() >= r.unstretched_length:
+      problems.append((where("riser.break_ties.released_length"),
+                       "riser.break_ties.released_length",
+                       f"the stowed loops ({bt.released_length.sum():g} m) must be shorter in "
+                       f"total than riser.unstretched_length ({r.unstretched_length:g} m)"))
 
 
 def load_case(path: str | Path) -> SimpleNamespace:

@@ -99,7 +99,8 @@ class ForceModel:
     apparent: ApparentMassLaw, or None to switch apparent mass off.
     form: apparent-mass form, "kirchhoff" or "paper".
     mortar: the Mortar.
-    riser_damping: c (N s/m).
+    riser: the Riser (aero/riser.py): its force law, and its attenuators, which are updated
+      with the true state at the first call of each step.
     parachute_aero, spv_aero: switches.
     moment_reference_length: canopy C_M reference length (m).
     aero_reference: z1 of the canopy's aerodynamic reference point (m).
@@ -109,7 +110,7 @@ class ForceModel:
 
   def __init__(self, m, *, atmosphere: Atmosphere, canopy: CanopyState,
                vehicle: VehicleCoefficients, apparent: am.ApparentMassLaw | None, form: str,
-               mortar: Mortar, riser_damping: float, parachute_aero: bool, spv_aero: bool,
+               mortar: Mortar, riser: riser_law.Riser, parachute_aero: bool, spv_aero: bool,
                moment_reference_length: float, aero_reference: float):
     self.spv = m.body("spv").id
     self.chute = m.body("parachute").id
@@ -118,9 +119,19 @@ class ForceModel:
     self.tendon = m.tendon("riser").id
     self.site_confluence = m.site("confluence").id
     self.site_attach = m.site("riser_attach").id
-    self.k = float(m.tendon_stiffness[self.tendon])
-    self.l0 = float(m.tendon_lengthspring[self.tendon, 1])
-    self.c = riser_damping
+    self.riser = riser
+    #: events raised by the riser's attenuators at the last step start (break_tie, ripstitch_*)
+    self.riser_events: list = []
+    #: RK4 stage weights: forces are integrated into energies with the integrator's own rule
+    self._weights = (1 / 6, 1 / 3, 1 / 3, 1 / 6) if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 \
+        else (1.0,)
+    self._stage = 0
+    #: cumulative work integrals from t = 0 (J), as of the start of the current step:
+    #: drag (energy taken by aerodynamic forces, both bodies), riser (taken by the riser,
+    #: the integral of T dL/dt), riser_damping (its damping part), apparent_mass_flux (the
+    #: non-conservative part of the apparent-mass power, see runner/energy.py)
+    self.work = {"drag": 0.0, "riser": 0.0, "riser_damping": 0.0, "apparent_mass_flux": 0.0}
+    self._work_step = dict(self.work)
     self.atm = atmosphere
     self.canopy = canopy
     self.vehicle = vehicle
@@ -144,6 +155,14 @@ class ForceModel:
     qv = d.qvel
     qf = d.qfrc_passive
     so, co = self.spv_dof, self.chute_dof
+    first = self.capture
+    if first:
+      self._stage = 0
+      for k, v in self._work_step.items():
+        self.work[k] += v
+        self._work_step[k] = 0.0
+    stage_w = self._weights[min(self._stage, len(self._weights) - 1)] * m.opt.timestep
+    self._stage += 1
 
     # --- SPV: body axes, air data, aerodynamics ([24]-[30]) --------------------------------
     R3 = d.xmat[self.spv].tolist()
@@ -184,6 +203,8 @@ class ForceModel:
       alpha1, ex1, ey1, speed1 = angle_of_attack(u1, vv1, ww1)
     q1 = 0.5 * rho1 * speed1 * speed1
     can = self.canopy
+    if first and can.filling is not None:
+      can.filling.advance(t, speed1)
     wgt, wdot = can.blend(t)
     sb = can.stage_b
     cds_b = sb.drag_area
@@ -233,25 +254,45 @@ class ForceModel:
       masses = (0.0,) * 8
       am_f = am_m = (0.0, 0.0, 0.0)
 
-    # --- Riser: MuJoCo applies K max(0, L - L0); the clamped damping is added here ---------
+    # --- Riser: tension along the tendon path (aero/riser.py) ------------------------------
     tid = self.tendon
     length = float(d.ten_length[tid])
     rate = float(d.ten_velocity[tid])
-    tension, elastic, damp = riser_law.tension(self.k, length, self.l0, self.c, rate)
-    if damp != 0.0:
-      riser_law.apply_tendon_force(m, d, tid, damp)
+    rs = self.riser
+    if first:
+      self.riser_events = rs.update(length, rate, t)
+    tension, elastic, damp = rs.tension(length, rate)
+    if tension != 0.0:
+      riser_law.apply_tendon_force(m, d, tid, tension)
+
+    # --- Work integrals, by the integrator's own quadrature ------------------------------
+    w3b = qv[so + 3:so + 6].tolist()
+    p_drag = -(fw3[0] * v3[0] + fw3[1] * v3[1] + fw3[2] * v3[2]
+               + mb3[0] * w3b[0] + mb3[1] * w3b[1] + mb3[2] * w3b[2]
+               + fw1[0] * v1[0] + fw1[1] * v1[1] + fw1[2] * v1[2]
+               + mb1[0] * w1[0] + mb1[1] * w1[1] + mb1[2] * w1[2])
+    ws = self._work_step
+    ws["drag"] += stage_w * p_drag
+    ws["riser"] += stage_w * tension * rate
+    ws["riser_damping"] += stage_w * damp * rate
+    if self.injector is not None:
+      ws["apparent_mass_flux"] += stage_w * am.power_flux((u1, vv1, ww1), w1, masses, am_f, am_m)
 
     if self.capture:
       self.capture = False
       self.snap = self._capture(d, R3, R1, v1, w1)
       self.snap.update({
           "t": t, "length": length, "rate": rate, "tension": tension, "elastic": elastic,
-          "damping": damp, "mortar_force": fm,
+          "damping": damp, "mortar_force": fm, "unstretched": rs.unstretched, "torn": rs.torn,
+          "ties_broken": rs.broken, "riser_stored": rs.stored_energy(length),
+          "tie_energy": rs.tie_energy, "rip_energy": rs.rip_energy, "work": dict(self.work),
+          "riser_events": self.riser_events,
           "spv": {"rho": rho3, "mach": mach3, "q": q3, "alpha": alpha3, "speed": speed3,
                   "C_T": ct3, "C_N": cn3, "x_cp": xcp, "force_world": fw3, "moment_body": mb3},
           "parachute": {"rho": rho1, "mach": speed1 / a1, "q": q1, "alpha": alpha1,
                         "speed": speed1, "cds": cds, "cds_dot": cds_dot, "blend": wgt,
                         "force_world": fw1, "moment_body": mb1, "apparent_mass": masses,
+                        "vel_body": (u1, vv1, ww1),
                         "apparent_force_body": am_f, "apparent_moment_body": am_m},
       })
       self.snap["spv"].update(self._body_state(d, self.spv, v3, qv[so + 3:so + 6].tolist()))
@@ -271,8 +312,22 @@ class ForceModel:
     n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
     # angle between the riser (attach -> confluence) and the SPV's aft axis -z3
     cosang = -(r[0] * R3[2] + r[1] * R3[5] + r[2] * R3[8]) / n if n > 0 else 1.0
+    # The riser pulls the attach point toward the path point before it (the confluence, or
+    # where the path leaves the aft cover): the attach-point load, in SPV body axes.
+    adr, nw = d.ten_wrapadr[tid], d.ten_wrapnum[tid]
+    pts = d.wrap_xpos.reshape(-1, 3)
+    prev = pts[adr + nw - 2] if nw >= 2 else conf
+    u = (prev - att).tolist()
+    un = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    if un > 0.0:
+      u = [c / un for c in u]
+      u_body = [R3[0] * u[0] + R3[3] * u[1] + R3[6] * u[2],
+                R3[1] * u[0] + R3[4] * u[1] + R3[7] * u[2],
+                R3[2] * u[0] + R3[5] * u[1] + R3[8] * u[2]]
+    else:
+      u_body = [0.0, 0.0, -1.0]
     return {"riser_angle_deg": math.degrees(math.acos(max(-1.0, min(1.0, cosang)))),
-            "wrapped": bool(d.ten_wrapnum[tid] > 2),
+            "wrapped": bool(d.ten_wrapnum[tid] > 2), "attach_direction_body": u_body,
             "mj_qpos": d.qpos.tolist(), "mj_qvel": d.qvel.tolist()}
 
 

@@ -11,10 +11,14 @@ nanoseconds from mortar fire (t = 0 at 0 ns); Foxglove's Plot panel shows them o
   /spv/aero, /parachute/aero     angle of attack, dynamic pressure, Mach, coefficients, the
                                  aerodynamic force (world frame, N) and moment about the CM
                                  (body frame, N m); CdS and apparent masses for the parachute.
-  /riser                         length, unstretched length, tension and its parts, rate, angle
-                                 to the SPV axis, whether it wraps the aft cover.
+  /riser                         length, unstretched length (grows as ties break and the
+                                 ripstitch tears), tension and its parts, rate, angle to the SPV
+                                 axis, whether it wraps the aft cover, ties broken, ripstitch
+                                 torn length, elastic energy stored.
   /phase                         the current phase (runner/sequence.py).
-  /loads                         mortar reaction force on the SPV (N, along +z3).
+  /loads                         mortar reaction force on the SPV (N, along +z3); the riser's
+                                 load on the SPV attach point (N), magnitude and in SPV body
+                                 axes (x3, y3, z3; z3 toward the nose).
   /state                         MuJoCo qpos and qvel, for exact replay.
   /events                        one message per event (mortar fire, line stretch, ...).
   /tf                            foxglove.FrameTransform, world -> spv and world -> parachute;
@@ -55,11 +59,13 @@ AERO = _obj({
 RISER = _obj({
     "t_s": NUM, "length_m": NUM, "unstretched_length_m": NUM, "tension_N": NUM,
     "elastic_N": NUM, "damping_N": NUM, "rate_m_s": NUM, "angle_to_spv_axis_deg": NUM,
-    "wrapped": {"type": "boolean"},
+    "wrapped": {"type": "boolean"}, "ties_broken": {"type": "integer"},
+    "ripstitch_torn_m": NUM, "stored_energy_J": NUM,
 }, "chutedyn.Riser")
 
 PHASE = _obj({"t_s": NUM, "phase": {"type": "string"}}, "chutedyn.Phase")
-LOADS = _obj({"t_s": NUM, "mortar_force_N": NUM}, "chutedyn.Loads")
+LOADS = _obj({"t_s": NUM, "mortar_force_N": NUM, "attach_force_N": NUM,
+              "attach_force_body_N": VEC3}, "chutedyn.Loads")
 STATE = _obj({"t_s": NUM, "qpos": {"type": "array", "items": NUM},
               "qvel": {"type": "array", "items": NUM}}, "chutedyn.MjState")
 EVENT = _obj({"t_s": NUM, "name": {"type": "string"}}, "chutedyn.Event")

@@ -17,9 +17,18 @@ If the disreef time comes before line stretch (a slow deployment), the event
 `disreef_before_line_stretch` is raised and the canopy fills straight to full open at line
 stretch. A disreef during the reefed filling fills from the part-filled canopy.
 
+With break-ties, line stretch is when the riser first comes taut as stowed (loops still tied);
+filling starts then, and each tie breaks in turn (aero/riser.py) before the snatch proper.
+`parachute.inflation = "distance"` ends each filling after n D0 of air travelled, so its
+open time is known only when reached. `switches.fixed_stage` holds one stage from mortar exit on,
+with no filling (for verification).
+
 Peak riser tensions, per phase window:
-  snatch            the first local maximum of tension after line stretch; its window closes
-                    at the local minimum that follows (or when the riser goes slack);
+  break_tie_K       the largest tension while tie K (1, 2, ...) held, at its break;
+  snatch            the first local maximum of tension once every tie has broken (from line
+                    stretch when there are none); its window closes at the local minimum that
+                    follows (or when the riser goes slack);
+  ripstitch         the largest tension while the ripstitch tears;
   reefed_inflation  the maximum after the snatch window and before disreef;
   full_inflation    the maximum from disreef to the end.
 """
@@ -28,7 +37,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from aero.inflation import Filling, filling_time
+from aero.inflation import Filling, filling_time, peak_weight
 from runner.forces import CanopyState
 
 
@@ -49,20 +58,26 @@ class Sequence:
   Attributes:
     canopy: the CanopyState the force callback reads.
     stages: {"bag", "reefed", "full"} -> StageCoefficients.
-    fill: {"reefed": (n, j), "full": (n, j)}.
-    nominal_diameter: D0 (m). unstretched_length: L0 of the riser (m).
+    fill: {"reefed" | "full": (n, j, C_x, overshoot decay)}.
+    nominal_diameter: D0 (m).
     stroke_end: end of the mortar stroke (s). disreef: s. release: s or None. end_time: s or None.
+    inflation: "time" or "distance" progress (aero/inflation.py).
+    fixed: True to hold the canopy's current stage: no filling at all.
+    ties: number of break-ties on the riser.
+  The riser's current unstretched length comes with each snapshot (snap["unstretched"]).
   """
 
   canopy: CanopyState
   stages: dict
   fill: dict
   nominal_diameter: float
-  unstretched_length: float
   stroke_end: float
   disreef: float
   release: float | None
   end_time: float | None
+  inflation: str = "time"
+  fixed: bool = False
+  ties: int = 0
   phase: str = "mortar"
   events: list = field(default_factory=list)
   peaks: dict = field(default_factory=lambda: {k: Peak() for k in
@@ -72,17 +87,45 @@ class Sequence:
   _snatch: str = "closed"  # "rising" to the first maximum, "falling" to the next minimum
   _last_tension: float = 0.0
   _disreef_early: bool = False
+  _tie_peak: Peak = field(default_factory=Peak)
+  _last_torn: float = 0.0
+  _rip_done: bool = False
+  #: the first step-start states after line stretch and after disreef (energy, Pflanz)
+  at_line_stretch: dict | None = None
+  at_disreef: dict | None = None
+  #: the fillings started, by stage ("reefed", "full")
+  fillings: dict = field(default_factory=dict)
+  #: the largest riser load on the SPV attach point: (N, s, direction in SPV axes)
+  attach_peak: tuple = (0.0, None, (0.0, 0.0, -1.0))
 
   def event(self, name: str, t: float, **detail) -> dict:
     ev = {"name": name, "t_s": t, **detail}
     self.events.append(ev)
     return ev
 
-  def _fill(self, to: str, t0: float, speed: float) -> Filling:
-    n, j = self.fill[to]
-    f = Filling(t0=t0, t_f=filling_time(n, self.nominal_diameter, speed), exponent=j)
+  def _fill(self, to: str, t0: float, speed: float) -> Filling | None:
+    if self.fixed:
+      return None
+    n, j, cx, decay = self.fill[to]
+    w0, _ = self.canopy.blend(t0)
+    sa, sb = self.canopy.stage_a, self.canopy.stage_b
+    cds_now = sa.drag_area + w0 * (sb.drag_area - sa.drag_area)
+    big_w = peak_weight(cx, cds_now, self.stages[to].drag_area)
+    if self.inflation == "distance":
+      f = Filling(t0=t0, exponent=j, distance=n * self.nominal_diameter, peak_weight=big_w,
+                  decay=decay, speed=speed)
+    else:
+      f = Filling(t0=t0, exponent=j, t_f=filling_time(n, self.nominal_diameter, speed),
+                  peak_weight=big_w, decay=decay, speed=speed)
     self.canopy.start_filling(self.stages[to], f)
     return f
+
+  def _opened(self, t: float) -> float | None:
+    """The open time of the filling under way if it is reached by t, else None."""
+    f = self.canopy.filling
+    if f is None or self.fixed:
+      return t
+    return f.open_time if f.opened(t) else None
 
   def advance(self, snap: dict, t_next: float) -> list[dict]:
     """Updates phases from the state `snap` at its time, and the schedule for `t_next`.
@@ -101,36 +144,59 @@ class Sequence:
       self.canopy.aero_on = True
       self.phase = "bag"
       new.append(self.event("mortar_exit", t_next))
-    if self.phase == "bag" and snap["length"] > self.unstretched_length:
+    l0 = snap["unstretched"]
+    if self.phase == "bag" and snap["length"] > l0:
       if prev is not None and prev["length"] < snap["length"]:
-        f = (self.unstretched_length - prev["length"]) / (snap["length"] - prev["length"])
+        f = (l0 - prev["length"]) / (snap["length"] - prev["length"])
         t_ls = prev["t"] + f * (t - prev["t"])
       else:
         t_ls = t
       v = snap["parachute"]["speed"]
       to = "full" if self._disreef_early else "reefed"
       fl = self._fill(to, t_ls, v)
+      self.fillings[to] = fl
+      self.at_line_stretch = snap
       self.phase = "reefed_inflation"
-      self._snatch = "rising"
+      self._snatch = "ties" if self.ties else "rising"
       new.append(self.event("line_stretch", t_ls, parachute_airspeed_m_s=v,
-                            filling_time_s=fl.t_f))
+                            filling_time_s=fl.t_f if fl else None,
+                            unstretched_length_m=l0))
+    for ev in snap.get("riser_events", ()):
+      detail = {k: v for k, v in ev.items() if k not in ("name", "t_s")}
+      new.append(self.event(ev["name"], ev["t_s"], **detail))
+      if ev["name"] == "break_tie":
+        pk = self._tie_peak
+        pk.offer(ev["tension_N"], ev["t_s"])
+        self.peaks[f"break_tie_{ev['index']}"] = pk
+        self._tie_peak = Peak()
+        if ev["index"] == self.ties and self._snatch == "ties":
+          self._snatch = "rising"
+      elif ev["name"] == "ripstitch_start":
+        self.peaks.setdefault("ripstitch", Peak()).offer(ev["tension_N"], ev["t_s"])
+      elif ev["name"] == "ripstitch_end":
+        self._rip_done = True
     if self.phase == "bag" and not self._disreef_early and t_next >= self.disreef - 1e-9:
       self._disreef_early = True
       new.append(self.event("disreef_before_line_stretch", t_next))
     if self.phase == "reefed_inflation" and self._disreef_early:
       self.phase = "full_inflation"
-    if self.phase == "reefed_inflation" and t_next >= self.canopy.filling.end():
+    if self.phase == "reefed_inflation" and (t_open := self._opened(t_next)) is not None:
       self.phase = "reefed"
-      new.append(self.event("reefed_open", self.canopy.filling.end()))
+      new.append(self.event("reefed_open", t_open))
     if self.phase in ("reefed_inflation", "reefed") and t_next >= self.disreef - 1e-9:
       v = snap["parachute"]["speed"]
       fl = self._fill("full", t_next, v)
+      self.fillings["full"] = fl
+      self.at_disreef = snap
       self.phase = "full_inflation"
-      new.append(self.event("disreef", t_next, parachute_airspeed_m_s=v, filling_time_s=fl.t_f))
-    if self.phase == "full_inflation" and t_next >= self.canopy.filling.end():
+      new.append(self.event("disreef", t_next, parachute_airspeed_m_s=v,
+                            filling_time_s=fl.t_f if fl else None))
+    if self.phase == "full_inflation" and (t_open := self._opened(t_next)) is not None:
       self.phase = "full"
-      new.append(self.event("full_open", self.canopy.filling.end()))
+      new.append(self.event("full_open", t_open))
     self._track_peaks(snap, tension, t)
+    if tension > self.attach_peak[0]:
+      self.attach_peak = (tension, t, tuple(snap["attach_direction_body"]))
     if snap["spv"]["pos"][2] <= 0.0:
       new.append(self.event("ground_impact", t))
       self.done = True
@@ -145,6 +211,13 @@ class Sequence:
 
   def _track_peaks(self, snap: dict, tension: float, t: float) -> None:
     if self.phase in ("mortar", "bag"):
+      return
+    if snap["torn"] > self._last_torn:  # tearing (the tear force holds until the stroke ends)
+      self._last_torn = snap["torn"]
+      if not self._rip_done:
+        self.peaks.setdefault("ripstitch", Peak()).offer(tension, t)
+    if self._snatch == "ties":
+      self._tie_peak.offer(tension, t)
       return
     last, self._last_tension = self._last_tension, tension
     if self._snatch == "rising":

@@ -47,6 +47,25 @@ def _stage(name: str, s) -> StageCoefficients:
                            c_m=Table1D(s.alpha, s.C_M))
 
 
+def _riser(c) -> riser_law.Riser:
+  """The Riser of a case: material, hysteresis and attenuators (damping is set afterwards)."""
+  r = c.riser
+  if r.load_curve is not None:
+    backbone = riser_law.Backbone(r.load_curve.strain, r.load_curve.load)
+  else:
+    backbone = riser_law.Backbone.linear(r.axial_stiffness)
+  ties = []
+  if r.break_ties is not None and r.break_ties.enabled:
+    ties = [riser_law.BreakTie(float(f), float(x))
+            for f, x in zip(r.break_ties.strength, r.break_ties.released_length)]
+  rip = None
+  if r.ripstitch is not None and r.ripstitch.enabled:
+    rip = riser_law.Ripstitch(r.ripstitch.tear_force, r.ripstitch.stroke)
+  return riser_law.Riser(length=r.unstretched_length, backbone=backbone,
+                         hysteresis=r.hysteresis, hysteresis_rate=r.hysteresis_rate, ties=ties,
+                         ripstitch=rip)
+
+
 def _quat_from_mat(R: np.ndarray) -> np.ndarray:
   q = np.zeros(4)
   mujoco.mju_mat2Quat(q, R.ravel())
@@ -72,10 +91,11 @@ class Simulation:
     r_full = p.apparent_mass.inflated_radius_ratio * p.nominal_diameter / 2
     self.chute_geom = ParachuteGeometry(p.mass, p.inertia, p.nominal_diameter,
                                         p.confluence_distance, p.aero_reference, r_full)
-    k = riser_law.stiffness(c.riser.axial_stiffness, c.riser.unstretched_length)
+    self.riser = _riser(c)
     gravity = 9.80665 if c.switches.gravity else 0.0  # standard gravity, CGPM 1901
+    # The tendon carries the riser's path only: its force comes from the callback (aero/riser.py)
     self.xml = build_mjcf(self.spv_geom, self.chute_geom,
-                          RiserGeometry(c.riser.unstretched_length, k),
+                          RiserGeometry(c.riser.unstretched_length, 0.0),
                           timestep=c.run.timestep, integrator=c.run.integrator, gravity=gravity,
                           name=c.name)
     self.m = mujoco.MjModel.from_xml_string(self.xml)  # compile before installing callbacks
@@ -91,23 +111,27 @@ class Simulation:
     law = ApparentMassLaw(r_full, self.stages["full"].drag_area, apm.k_axial, apm.k_normal,
                           apm.k_inertia_axial, apm.k_inertia_normal)
     self.mortar = Mortar(c.mortar.muzzle_velocity, c.mortar.stroke_time, p.mass, c.spv.mass)
-    self.canopy = CanopyState(self.stages["bag"])
+    fixed = c.switches.fixed_stage
+    self.canopy = CanopyState(self.stages["bag" if fixed == "none" else fixed])
+    k = riser_law.stiffness(self.riser.backbone.slope0, c.riser.unstretched_length)
     self.riser_damping = riser_law.damping_coefficient(c.riser.damping_ratio, k, p.mass, c.spv.mass)
+    self.riser.damping = self.riser_damping
     self.atmosphere = Atmosphere()
     self.forces = ForceModel(
         self.m, atmosphere=self.atmosphere, canopy=self.canopy, vehicle=self.vehicle,
         apparent=law if c.switches.apparent_mass else None, form=apm.form, mortar=self.mortar,
-        riser_damping=self.riser_damping, parachute_aero=c.switches.parachute_aero,
+        riser=self.riser, parachute_aero=c.switches.parachute_aero,
         spv_aero=c.switches.spv_aero, moment_reference_length=p.moment_reference_length,
         aero_reference=p.aero_reference)
     self.forces.aoa_at_reference = p.angle_of_attack_at == "reference_point"
     self.sequence = Sequence(
         canopy=self.canopy, stages=self.stages,
-        fill={n: (getattr(p.stages, n).fill_constant, getattr(p.stages, n).growth_exponent)
-              for n in ("reefed", "full")},
-        nominal_diameter=p.nominal_diameter, unstretched_length=c.riser.unstretched_length,
+        fill={n: (st.fill_constant, st.growth_exponent, st.overshoot, st.overshoot_decay)
+              for n in ("reefed", "full") for st in (getattr(p.stages, n),)},
+        nominal_diameter=p.nominal_diameter,
         stroke_end=self.mortar.steps(c.run.timestep) * c.run.timestep, disreef=c.sequence.disreef,
-        release=c.sequence.aft_cover_release, end_time=c.run.end_time)
+        release=c.sequence.aft_cover_release, end_time=c.run.end_time, inflation=p.inflation,
+        fixed=fixed != "none", ties=len(self.riser.ties))
     self._set_initial_state()
 
   def _set_initial_state(self) -> None:
@@ -259,10 +283,15 @@ class Simulation:
                      "apparent_inertia_kg_m2": [ma[3], ma[3], ma[2]]})
       log.write(f"/{body}/aero", t, aero)
     log.write("/riser", t, {
-        "t_s": t, "length_m": snap["length"], "unstretched_length_m": self.forces.l0,
+        "t_s": t, "length_m": snap["length"], "unstretched_length_m": snap["unstretched"],
         "tension_N": snap["tension"], "elastic_N": snap["elastic"], "damping_N": snap["damping"],
         "rate_m_s": snap["rate"], "angle_to_spv_axis_deg": snap["riser_angle_deg"],
-        "wrapped": snap["wrapped"]})
+        "wrapped": snap["wrapped"], "ties_broken": snap["ties_broken"],
+        "ripstitch_torn_m": snap["torn"], "stored_energy_J": snap["riser_stored"]})
     log.write("/phase", t, {"t_s": t, "phase": phase})
-    log.write("/loads", t, {"t_s": t, "mortar_force_N": snap["mortar_force"]})
+    u = snap["attach_direction_body"]
+    tn = snap["tension"]
+    log.write("/loads", t, {"t_s": t, "mortar_force_N": snap["mortar_force"],
+                            "attach_force_body_N": [tn * u[0], tn * u[1], tn * u[2]],
+                            "attach_force_N": tn})
     log.write("/state", t, {"t_s": t, "qpos": snap["mj_qpos"], "qvel": snap["mj_qvel"]})

@@ -5,7 +5,18 @@ Keys (SI units, named in each key):
   peaks {snatch | reefed_inflation | full_inflation: {riser_tension_N, t_s}},
   final {t_s, altitude_m, speed_m_s, descent_rate_m_s, spv_angle_of_attack_deg,
          riser_tension_N, parachute_cds_m2, terminal_speed_m_s},
-  mortar {impulse_N_s, force_N}, steps, wall_s, sim_s_per_wall_s, versions.
+  mortar {impulse_N_s, force_N, stroke_time_s},
+  loads {mortar_reaction_peak_N, attach_point {peak_force_N, t_s, direction_spv,
+         angle_from_aft_axis_deg}},
+  pflanz {reefed_inflation | full_inflation: {A, X1, C_x, j, q0_Pa, cds_m2, v0_m_s, t_f_s, mass_kg,
+          predicted_N, simulated_N}},
+  energy_J (runner/energy.py: kinetic_at_line_stretch, break_ties, ripstitch, riser_damping,
+          drag, and the other terms of the budget and its residual),
+  steps, wall_s, sim_s_per_wall_s, versions.
+`pflanz` is Knacke's estimate for each filling (aero/opening.py), with m the whole system's
+mass, v0 and rho the parachute's airspeed and air density at the start of filling, t_f the
+filling time and CdS_0 the stage's steady drag area; `simulated_N` is the peak riser tension of
+that phase, which is less than the canopy force by the parachute's own inertia.
 `final.terminal_speed_m_s` is the analytic equilibrium speed sqrt(2 m g / (rho CdS_total)) of the
 whole system at the final altitude, with CdS_total the drogue's current drag area plus the SPV's
 C_T3(0, Mach) S3 (Knacke, printed page 5-128).
@@ -18,6 +29,8 @@ import math
 import mujoco
 
 import runner
+from aero.opening import ballistic_parameter, force_reduction_factor, opening_force
+from runner.energy import budget
 
 
 def terminal_speed(sim, altitude: float, mach: float) -> float:
@@ -52,6 +65,16 @@ def build_summary(sim, *, steps: int, wall_s: float, status: str) -> dict:
   peaks = {name: {"riser_tension_N": pk.tension, "t_s": pk.t}
            for name, pk in seq.peaks.items() if pk.t is not None}
   sim_t = d.time
+  energy = {}
+  if seq.at_line_stretch is not None and snap:
+    energy = budget(sim.case, -sim.m.opt.gravity[2], seq.at_line_stretch, snap)
+  tn, t_pk, u = seq.attach_peak
+  loads = {
+      "mortar_reaction_peak_N": sim.mortar.step_force(sim.m.opt.timestep),
+      "mortar_reaction_peak_t_s": 0.0,
+      "attach_point": {"peak_force_N": tn, "t_s": t_pk, "direction_spv": list(u),
+                       "angle_from_aft_axis_deg": math.degrees(math.acos(max(-1.0, min(1.0, -u[2]))))},
+  }
   return {
       "case": sim.case.name,
       "case_file": sim.case.path,
@@ -62,11 +85,38 @@ def build_summary(sim, *, steps: int, wall_s: float, status: str) -> dict:
       "mortar": {"impulse_N_s": sim.mortar.impulse,
                  "force_N": sim.mortar.step_force(sim.m.opt.timestep),
                  "stroke_time_s": sim.mortar.stroke_time},
+      "loads": loads,
+      "pflanz": pflanz(sim, peaks),
+      "energy_J": energy,
       "steps": steps,
       "wall_s": wall_s,
       "sim_s_per_wall_s": sim_t / wall_s if wall_s > 0 else None,
       "versions": {"chutedyn": runner.__version__, "mujoco": mujoco.__version__},
   }
+
+
+def pflanz(sim, peaks: dict) -> dict:
+  """Knacke's Pflanz estimate of each filling that took place, beside the simulated peak."""
+  seq = sim.sequence
+  out = {}
+  for phase, stage, at in (("reefed_inflation", "reefed", seq.at_line_stretch),
+                           ("full_inflation", "full", seq.at_disreef)):
+    fl = seq.fillings.get(stage)
+    if fl is None or at is None or fl.t_f is None:
+      continue
+    st = getattr(sim.case.parachute.stages, stage)
+    mass = sim.case.spv.mass + sim.case.parachute.mass
+    rho = at["parachute"]["rho"]
+    cds = sim.stages[stage].drag_area
+    v0 = fl.speed
+    a = ballistic_parameter(mass, rho, cds, v0, fl.t_f)
+    x1 = force_reduction_factor(a, st.growth_exponent)
+    q0 = 0.5 * rho * v0 * v0
+    out[phase] = {"A": a, "X1": x1, "C_x": st.overshoot, "j": st.growth_exponent, "q0_Pa": q0,
+                  "cds_m2": cds, "v0_m_s": v0, "t_f_s": fl.t_f, "mass_kg": mass,
+                  "predicted_N": opening_force(x1, st.overshoot, q0, cds),
+                  "simulated_N": peaks.get(phase, {}).get("riser_tension_N")}
+  return out
 
 
 def format_summary(s: dict) -> str:
@@ -78,6 +128,16 @@ def format_summary(s: dict) -> str:
   lines.append("peak riser tension:")
   for name, pk in s["peaks"].items():
     lines.append(f"  {name:18s} {pk['riser_tension_N'] / 1000:8.2f} kN at {pk['t_s']:.3f} s")
+  for name, pf in s.get("pflanz", {}).items():
+    sim_n = pf["simulated_N"] or 0.0
+    lines.append(f"  Pflanz {name:11s} A = {pf['A']:.2f}, X1 = {pf['X1']:.3f}: "
+                 f"{pf['predicted_N'] / 1000:.2f} kN predicted, {sim_n / 1000:.2f} kN simulated")
+  e = s.get("energy_J")
+  if e:
+    lines.append(f"energy from line stretch (kJ): kinetic lost {e['kinetic_lost'] / 1e3:.1f}, "
+                 f"gravity {e['gravity'] / 1e3:.1f}, drag {e['drag'] / 1e3:.1f}, ripstitch "
+                 f"{e['ripstitch'] / 1e3:.2f}, break-ties {e['break_ties'] / 1e3:.3f}, damping "
+                 f"{e['riser_damping'] / 1e3:.2f}; residual {e['residual'] / 1e3:.2f}")
   f = s["final"]
   if f:
     lines.append(

@@ -1,0 +1,72 @@
+"""Energy budget of the deployment, from line stretch to the end of the run.
+
+Every term is computed independently of the others:
+  kinetic energies of the two bodies, from their states (translation and rotation, true mass);
+  gravity, from the change of height;
+  drag, riser work and riser damping, as integrals of power that the force callback
+  accumulates with the integrator's own quadrature (runner/forces.py);
+  the apparent mass, as Delta T_f minus the integral of its non-conservative power
+  (aero/apparent_mass.py);
+  the ripstitch (tear force x torn length) and the break-ties (energy held by the riser at each
+  break, aero/riser.py), from the riser's state; and the change of its stored elastic energy.
+The budget closes when
+  kinetic_lost + gravity = drag + apparent_mass + riser_stored_change + riser_damping
+                           + ripstitch + break_ties,
+and `residual_J` is the difference: a measure of the integration error, not a fitted term.
+The window starts at the first step start after line stretch (within one step of it).
+"""
+
+from __future__ import annotations
+
+from aero import apparent_mass as am
+
+
+def kinetic_energy(case, snap: dict) -> float:
+  """Kinetic energy (J) of the SPV and the parachute at a snapshot (true masses, no air)."""
+  e = 0.0
+  for body, props in (("spv", case.spv), ("parachute", case.parachute)):
+    b = snap[body]
+    v, w = b["vel"], b["omega"]
+    i = props.inertia
+    e += 0.5 * props.mass * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+    e += 0.5 * (i[0] * w[0] ** 2 + i[1] * w[1] ** 2 + i[2] * w[2] ** 2)
+  return e
+
+
+def _fluid(snap: dict) -> float:
+  p = snap["parachute"]
+  return am.fluid_kinetic_energy(p["vel_body"], p["omega"], p["apparent_mass"])
+
+
+def budget(case, g: float, start: dict, end: dict) -> dict:
+  """The energy budget between two snapshots (J). `g` is the gravity used (m/s^2)."""
+  k0, k1 = kinetic_energy(case, start), kinetic_energy(case, end)
+  dz = {b: end[b]["pos"][2] - start[b]["pos"][2] for b in ("spv", "parachute")}
+  gravity = -g * (case.spv.mass * dz["spv"] + case.parachute.mass * dz["parachute"])
+  w0, w1 = start["work"], end["work"]
+  drag = w1["drag"] - w0["drag"]
+  apparent = (_fluid(end) - _fluid(start)) - (w1["apparent_mass_flux"] - w0["apparent_mass_flux"])
+  damping = w1["riser_damping"] - w0["riser_damping"]
+  riser_work = w1["riser"] - w0["riser"]
+  rip = end["rip_energy"] - start["rip_energy"]
+  ties = end["tie_energy"] - start["tie_energy"]
+  stored = end["riser_stored"] - start["riser_stored"]
+  lost = k0 - k1
+  residual = lost + gravity - (drag + apparent + stored + damping + rip + ties)
+  return {
+      "window_s": [start["t"], end["t"]],
+      "kinetic_at_line_stretch": k0,
+      "kinetic_at_end": k1,
+      "kinetic_lost": lost,
+      "gravity": gravity,
+      "drag": drag,
+      "apparent_mass": apparent,
+      "riser_stored_change": stored,
+      "riser_damping": damping,
+      "ripstitch": rip,
+      "break_ties": ties,
+      "riser_work": riser_work,
+      "riser_work_residual": riser_work - (stored + damping + rip + ties),
+      "residual": residual,
+      "residual_fraction_of_kinetic_lost": residual / lost if lost else None,
+  }
