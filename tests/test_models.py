@@ -28,7 +28,7 @@ def test_mjcf_loads_from_a_file(sim, tmp_path):
   assert m.site_pos[m.site("riser_attach").id] == pytest.approx([0, 0, -la])
   assert m.site_pos[m.site("confluence").id] == pytest.approx([0, 0, 10 * 0.3048])
   assert m.tendon_lengthspring[0] == pytest.approx([0.0, 30 * 0.3048])
-  assert m.tendon_stiffness[0] == pytest.approx(250e3 / (30 * 0.3048))
+  assert m.tendon_stiffness[0] == 0.0  # the riser's force comes from the callback
 
 
 def _riser_path(sim, pitch_deg: float):

@@ -14,8 +14,9 @@ from runner.case import load_case
 from runner.simulate import Simulation
 from tests.conftest import ROOT
 
-EXPECTED_ORDER = ["mortar_fire", "mortar_exit", "line_stretch", "reefed_open", "disreef",
-                  "full_open", "aft_cover_release"]
+EXPECTED_ORDER = (["mortar_fire", "mortar_exit", "line_stretch"] + ["break_tie"] * 10
+                  + ["ripstitch_start", "ripstitch_end", "reefed_open", "disreef", "full_open",
+                     "aft_cover_release"])
 TOPICS = {"/spv/state", "/parachute/state", "/spv/aero", "/parachute/aero", "/riser", "/phase",
           "/loads", "/state", "/events", "/tf"}
 
@@ -37,7 +38,8 @@ def test_summary_keys_and_plausible_values(nominal_run):
   s, _ = nominal_run
   for k in ("case", "events", "peaks", "final", "steps", "wall_s"):
     assert k in s
-  assert set(s["peaks"]) == {"snatch", "reefed_inflation", "full_inflation"}
+  assert set(s["peaks"]) == ({"snatch", "ripstitch", "reefed_inflation", "full_inflation"}
+                             | {f"break_tie_{k}" for k in range(1, 11)})
   ls = next(e["t_s"] for e in s["events"] if e["name"] == "line_stretch")
   assert ls < s["peaks"]["snatch"]["t_s"] < s["peaks"]["reefed_inflation"]["t_s"] < 6.0
   assert s["peaks"]["full_inflation"]["t_s"] > 6.0

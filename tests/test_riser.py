@@ -1,6 +1,8 @@
-"""Riser: tension only, K (L - L0) when taut, damping that never pushes."""
+"""Riser: tension only, its backbone, damping, hysteresis, break-ties and the ripstitch."""
 
 from __future__ import annotations
+
+import math
 
 import mujoco
 import numpy as np
@@ -19,16 +21,84 @@ gravity = false
 parachute_aero = false
 spv_aero = false
 apparent_mass = false
+[riser.break_ties]
+enabled = false
+[riser.ripstitch]
+enabled = false
 """
 
 
+def _linear(ea=2e4 * 5.0, length=5.0, c=0.0, **kw):
+  return law.Riser(length=length, backbone=law.Backbone.linear(ea), damping=c, **kw)
+
+
 def test_tension_law():
-  k, l0, c = 2e4, 5.0, 200.0
-  assert law.tension(k, 4.0, l0, c, +1.0) == (0.0, 0.0, 0.0)
-  assert law.tension(k, 4.0, l0, c, -1.0) == (0.0, 0.0, 0.0)
-  assert law.tension(k, 5.001, l0, c, +1.0)[0] == pytest.approx(220.0)
-  assert law.tension(k, 5.001, l0, c, -1.0)[0] == 0.0  # not -180: no compression
-  assert law.tension(k, 5.1, l0, c, -1.0)[0] == pytest.approx(1800.0)
+  r = _linear(c=200.0)                            # K = EA / L0 = 2e4 N/m
+  assert r.tension(4.0, +1.0) == (0.0, 0.0, 0.0)
+  assert r.tension(4.0, -1.0) == (0.0, 0.0, 0.0)
+  assert r.tension(5.001, +1.0)[0] == pytest.approx(220.0)
+  assert r.tension(5.001, -1.0)[0] == 0.0          # not -180: no compression
+  assert r.tension(5.1, -1.0)[0] == pytest.approx(1800.0)
+  assert r.stored_energy(5.1) == pytest.approx(0.5 * 2e4 * 0.1 ** 2)
+
+
+def test_backbone_table_inverse_and_energy():
+  b = law.Backbone([0.0, 0.1, 0.2], [0.0, 10.0, 30.0])
+  assert b.tension(0.15) == pytest.approx(20.0)
+  assert b.tension(0.3) == pytest.approx(50.0)     # extrapolated along the last segment
+  assert b.strain_at(20.0) == pytest.approx(0.15)
+  assert b.energy(0.2) == pytest.approx(0.5 * 0.1 * 10 + 0.5 * 0.1 * (10 + 30))
+  assert b.energy(0.15) == pytest.approx(0.5 + 0.5 * 0.05 * (10 + 20))
+  with pytest.raises(ValueError):
+    law.Backbone([0.0, 0.1, 0.1], [0.0, 1.0, 2.0])
+
+
+def test_hysteresis_loop_dissipates_h_times_the_stored_energy():
+  h = 0.3
+  r = _linear(hysteresis=h, hysteresis_rate=1e-3)  # eps_dot_0 small: fully loading/unloading
+  assert r.tension(5.1, 1.0)[0] == pytest.approx(2000.0, rel=1e-6)
+  assert r.tension(5.1, -1.0)[0] == pytest.approx(1400.0, rel=1e-6)
+  assert r.tension(5.1, 0.0)[0] == pytest.approx(1700.0)
+  # a stretch to 0.1 m and back, at 1 m/s: loses h * K x^2 / 2
+  n = 20000
+  xs = np.linspace(0.0, 0.1, n + 1)
+  work = 0.0
+  for sign in (+1.0, -1.0):
+    for a, b in zip(xs[:-1], xs[1:]):
+      x = 0.5 * (a + b)
+      work += sign * r.tension(5.0 + x, sign)[0] * (b - a)
+  assert work == pytest.approx(h * 0.5 * 2e4 * 0.01, rel=1e-3)
+
+
+def test_break_ties_break_in_order_at_their_strength_and_release_their_length():
+  r = _linear(ea=1e4, ties=[law.BreakTie(100.0, 0.5), law.BreakTie(200.0, 0.3)])
+  assert r.unstretched == pytest.approx(4.2)
+  assert r.stiffness == pytest.approx(1e4 / 4.2)
+  assert r.tension(4.23, 0.0)[0] == pytest.approx(1e4 * 0.03 / 4.2)
+  assert r.update(4.23, 0.0, 1.0) == []
+  assert r.tension(4.25, 0.0)[0] == pytest.approx(100.0)   # capped at the first tie
+  ev = r.update(4.25, 0.0, 2.0)
+  assert [e["index"] for e in ev] == [1]
+  xc = 100.0 / 1e4 * 4.2
+  assert ev[0]["energy_J"] == pytest.approx(0.5 * 100.0 * xc + 100.0 * (0.05 - xc))
+  assert ev[0]["tension_N"] == pytest.approx(100.0)
+  assert r.unstretched == pytest.approx(4.7) and r.tension(4.25, 0.0)[0] == 0.0
+  assert r.tension(4.8, 0.0)[0] == pytest.approx(200.0)    # next: the second tie's strength
+  ev = r.update(4.8, 0.0, 3.0)
+  assert [e["index"] for e in ev] == [2] and r.unstretched == pytest.approx(5.0)
+  assert r.cap == math.inf
+
+
+def test_ripstitch_tears_at_its_force_over_its_stroke():
+  r = _linear(ea=1e5, length=10.0, ripstitch=law.Ripstitch(1000.0, 0.2))   # x_c = 0.1 m
+  assert r.tension(10.15, 0.0)[0] == pytest.approx(1000.0)
+  ev = r.update(10.15, 0.0, 1.0)
+  assert [e["name"] for e in ev] == ["ripstitch_start"]
+  assert r.torn == pytest.approx(0.05) and r.rip_energy == pytest.approx(50.0)
+  ev = r.update(10.5, 0.0, 2.0)
+  assert [e["name"] for e in ev] == ["ripstitch_end"]
+  assert r.torn == pytest.approx(0.2) and r.rip_energy == pytest.approx(200.0)
+  assert r.tension(10.5, 0.0)[0] == pytest.approx(1e5 * 0.3 / 10.0)        # elastic again
 
 
 def test_damping_coefficient_is_a_fraction_of_critical():
@@ -67,21 +137,24 @@ def _spv_force(sim, length, rate):
 
 
 def test_no_force_when_slack(sim):
-  l0 = sim.forces.l0
+  l0 = sim.riser.unstretched
   for rate in (-5.0, 0.0, 5.0):
     assert np.all(_spv_force(sim, 0.9 * l0, rate) == 0.0)
     assert np.all(_spv_force(sim, l0 - 1e-6, rate) == 0.0)
 
 
 def test_spring_when_taut(sim):
-  l0, k = sim.forces.l0, sim.forces.k
+  l0 = sim.riser.unstretched
+  k = sim.case.riser.axial_stiffness / sim.case.riser.unstretched_length
   f = _spv_force(sim, l0 + 0.05, 0.0)
   assert f[:2] == pytest.approx([0, 0], abs=1e-9)
   assert -f[2] == pytest.approx(k * 0.05, rel=1e-9)  # pulls the SPV toward the chute (down)
 
 
 def test_damping_adds_while_lengthening_and_never_pushes(sim):
-  l0, k, c = sim.forces.l0, sim.forces.k, sim.forces.c
+  l0 = sim.riser.unstretched
+  k = sim.case.riser.axial_stiffness / sim.case.riser.unstretched_length
+  c = sim.riser.damping
   assert c > 0
   f = _spv_force(sim, l0 + 0.01, 2.0)
   assert -f[2] == pytest.approx(k * 0.01 + c * 2.0, rel=1e-9)

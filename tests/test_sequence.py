@@ -70,7 +70,7 @@ def test_disreef_during_reefed_filling_is_continuous(tmp_path):
   sim, s = _run(tmp_path, """
 name = "interrupted_fill"
 [sequence]
-disreef = "0.3 s"
+disreef = "0.25 s"
 aft_cover_release = false
 [run]
 end_time = "0.6 s"
@@ -80,7 +80,7 @@ end_time = "0.6 s"
   rows = _rows(tmp_path, "/parachute/aero")
   cds = np.array([r["cds_m2"] for r in rows])
   t = np.array([r["t_s"] for r in rows])
-  i = int(np.argmin(np.abs(t - 0.3)))  # the sample at disreef: the full filling starts here
+  i = int(np.argmin(np.abs(t - 0.25)))  # the sample at disreef: the full filling starts here
   slope_before = cds[i - 1] - cds[i - 2]
   assert cds[i] - cds[i - 1] == pytest.approx(slope_before, rel=0.05)  # no jump in CdS
   assert cds[i] < 0.9 * 12 * 0.3048 ** 2                     # still part-filled when disreefed
