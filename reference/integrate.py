@@ -1,0 +1,181 @@
+"""Initial state and the drogue sequence of the reference, integrated piece by piece.
+
+The run is split where a force law changes form, and each piece is integrated with
+scipy.integrate.solve_ivp (DOP853, rtol 1e-10 by default) from the end of the one before:
+
+  mortar           [0, stroke_time]: +F z3 on the SPV, -F z3 on the pack, F = J / stroke_time,
+                   J = mu v_muzzle; the pack feels no air.
+  bag              to line stretch: the first time the riser length reaches L0 (a solve_ivp
+                   event, located to the integrator's tolerance).
+  reefed_inflation t_f = n_reefed D0 / v_ls, v_ls the canopy's airspeed at line stretch
+                   (Knacke's filling time, the sequence of runner/sequence.py).
+  reefed           to the disreef time.
+  full_inflation   t_f = n_full D0 / v_disreef.
+  full             to the end (aft cover release or run.end_time).
+Events are taken at their exact times; chutedyn takes them at step boundaries (its sequence
+docstring gives the lags), which is one of the differences the comparison measures.
+Not modelled (the cases in cases/verify/ avoid them): a disreef before line stretch or during
+the reefed filling, ground impact, riser wrap on the aft cover.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from reference.frames import D_WORLD, matrix_to_quat, quat_to_matrix
+from reference.model import Canopy, Params, loads, rhs
+
+
+def initial_state(case, P: Params) -> np.ndarray:
+  """State (26,) at mortar fire, earth frame, from the case's [initial] section.
+
+  The SPV flies at `speed` along the flight path angle gamma (negative descending) in the
+  X_E Z_E plane; its nose z3 is turned by `attitude` from the velocity in that plane, toward
+  the steeper path for attitude > 0; its y3 axis is horizontal, pointing left (-Y_E), as
+  chutedyn's (runner/simulate.py). Body rates (0, pitch_rate, roll_rate). The pack sits in the
+  tube on the SPV axis, LA + pack_offset aft of the SPV's centre of mass, moving rigidly with it.
+  """
+  ini = case.initial
+  gam, att = ini.flight_path_angle, ini.attitude
+  v_hat = np.array([math.cos(gam), 0.0, -math.sin(gam)])
+  n_hat = np.array([math.sin(gam), 0.0, math.cos(gam)])
+  z3 = math.cos(att) * v_hat + math.sin(att) * n_hat
+  y3 = np.array([0.0, -1.0, 0.0])
+  R = np.column_stack([np.cross(y3, z3), y3, z3])
+  q = matrix_to_quat(R)
+  X3 = np.array([0.0, 0.0, -ini.altitude])
+  V3 = ini.speed * v_hat
+  omega = np.array([0.0, ini.pitch_rate, ini.roll_rate])
+  r_pack = -(P.LA + P.pack_offset) * z3
+  V1 = V3 + np.cross(R @ omega, r_pack)
+  return np.concatenate([X3 + r_pack, q, R.T @ V1, omega, X3, q, R.T @ V3, omega])
+
+
+@dataclass
+class Piece:
+  """One integrated piece: phase name, time span, dense solution, and its force settings."""
+
+  phase: str
+  t0: float
+  t1: float
+  sol: object
+  canopy: Canopy
+  chute_air: bool
+  mortar_force: float
+
+
+@dataclass
+class Solution:
+  """A reference run. `events`: {name: t_s}; `pieces`: the integrated pieces in order."""
+
+  params: Params
+  pieces: list = field(default_factory=list)
+  events: dict = field(default_factory=dict)
+  nfev: int = 0
+
+  def _piece(self, t: float) -> Piece:
+    for pc in self.pieces:
+      if t <= pc.t1:
+        return pc
+    return self.pieces[-1]
+
+  def state(self, t: float) -> np.ndarray:
+    """State (26,) at time t (s), from the dense output of its piece."""
+    return self._piece(t).sol.sol(t)
+
+  def sample(self, times) -> dict:
+    """The run at `times` (n,), in chutedyn's world frame W (for comparison).
+
+    Returns dict of arrays: t (n,), tension_N (n,), {spv,parachute}_pos (n, 3) m in W,
+    {spv,parachute}_R (n, 3, 3) body to W, spv_alpha (n,) rad.
+    """
+    n = len(times)
+    out = {"t": np.asarray(times, dtype=float), "tension_N": np.zeros(n), "spv_alpha": np.zeros(n)}
+    for b in ("spv", "parachute"):
+      out[f"{b}_pos"] = np.zeros((n, 3))
+      out[f"{b}_R"] = np.zeros((n, 3, 3))
+    for i, t in enumerate(out["t"]):
+      pc = self._piece(t)
+      y = pc.sol.sol(t)
+      f = loads(self.params, t, y, pc.canopy, pc.chute_air, pc.mortar_force)
+      out["tension_N"][i] = f["riser"]["T"]
+      out["spv_alpha"][i] = f["alpha3"]
+      out["parachute_pos"][i] = D_WORLD @ y[0:3]
+      out["spv_pos"][i] = D_WORLD @ y[13:16]
+      out["parachute_R"][i] = D_WORLD @ f["R1"]
+      out["spv_R"][i] = D_WORLD @ f["R3"]
+    return out
+
+
+def _airspeed(y: np.ndarray) -> float:
+  return float(np.linalg.norm(y[7:10]))
+
+
+def run(case, rtol: float = 1e-10, atol: float = 1e-9) -> Solution:
+  """Integrates a case from mortar fire to its end; returns the Solution.
+
+  Raises:
+    ValueError: the case needs something the reference does not model (module docstring).
+  """
+  P = Params(case)
+  seq = case.sequence
+  ends = [x for x in (seq.aft_cover_release, case.run.end_time) if x is not None]
+  t_end = min(ends)
+  sol = Solution(P)
+  st = P.stages
+  y = initial_state(case, P)
+  t = 0.0
+
+  def go(phase, t1, canopy, chute_air, mortar_force=0.0, event=None):
+    nonlocal y, t
+    fun = lambda tt, yy: rhs(P, tt, yy, canopy, chute_air, mortar_force)
+    r = solve_ivp(fun, (t, t1), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
+                  events=event)
+    if r.status < 0:
+      raise RuntimeError(f"reference: solve_ivp failed in phase {phase}: {r.message}")
+    sol.nfev += r.nfev
+    t_stop = float(r.t[-1])
+    sol.pieces.append(Piece(phase, t, t_stop, r, canopy, chute_air, mortar_force))
+    y, t = r.y[:, -1].copy(), t_stop
+    return r.status == 1
+
+  bag = Canopy(st["bag"], st["bag"])
+  mortar_force = P.mortar_impulse / P.stroke_time
+  go("mortar", min(P.stroke_time, t_end), bag, False, mortar_force)
+  if t >= t_end:
+    return sol
+
+  def stretch(tt, yy):
+    f = loads(P, tt, yy, bag, True, 0.0)
+    return f["riser"]["L"] - P.L0
+  stretch.terminal, stretch.direction = True, 1.0
+  if not go("bag", t_end, bag, True, event=stretch):
+    return sol
+  if seq.disreef <= t:
+    raise ValueError("reference: a disreef before line stretch is not modelled")
+  sol.events["line_stretch"] = t
+  reefed = st["reefed"]
+  fill = Canopy(st["bag"], reefed, t0=t, tf=reefed.n * P.D0 / _airspeed(y), j=reefed.j)
+  t_open = t + fill.tf
+  if seq.disreef < min(t_open, t_end):
+    raise ValueError("reference: a disreef during the reefed filling is not modelled")
+  go("reefed_inflation", min(t_open, t_end), fill, True)
+  if t >= t_end:
+    return sol
+  sol.events["reefed_open"] = t
+  go("reefed", min(seq.disreef, t_end), Canopy(reefed, reefed), True)
+  if t >= t_end:
+    return sol
+  sol.events["disreef"] = t
+  full = st["full"]
+  fill = Canopy(reefed, full, t0=t, tf=full.n * P.D0 / _airspeed(y), j=full.j)
+  go("full_inflation", min(t + fill.tf, t_end), fill, True)
+  if t >= t_end:
+    return sol
+  sol.events["full_open"] = t
+  go("full", t_end, Canopy(full, full), True)
+  return sol
