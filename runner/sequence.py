@@ -105,9 +105,12 @@ class Sequence:
       if prev is not None and prev["length"] < snap["length"]:
         f = (self.unstretched_length - prev["length"]) / (snap["length"] - prev["length"])
         t_ls = prev["t"] + f * (t - prev["t"])
+        # the airspeed at line stretch: the last sample before it, because the snatch changes
+        # the canopy's speed by up to a few % per step after it (reference/, docs/verification.md)
+        v = prev["parachute"]["speed"]
       else:
         t_ls = t
-      v = snap["parachute"]["speed"]
+        v = snap["parachute"]["speed"]
       to = "full" if self._disreef_early else "reefed"
       fl = self._fill(to, t_ls, v)
       self.phase = "reefed_inflation"
