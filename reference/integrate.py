@@ -115,8 +115,12 @@ def _airspeed(y: np.ndarray) -> float:
   return float(np.linalg.norm(y[7:10]))
 
 
-def run(case, rtol: float = 1e-10, atol: float = 1e-9) -> Solution:
+def run(case, rtol: float = 1e-10, atol: float = 1e-9, max_step: float = 0.01) -> Solution:
   """Integrates a case from mortar fire to its end; returns the Solution.
+
+  max_step (s) keeps trial steps short of the riser period (81 ms nominal): a longer trial step
+  over a slack riser can reach line stretch with a huge elastic force and leave the atmosphere
+  table before the error control rejects it.
 
   Raises:
     ValueError: the case needs something the reference does not model (module docstring).
@@ -134,7 +138,7 @@ def run(case, rtol: float = 1e-10, atol: float = 1e-9) -> Solution:
     nonlocal y, t
     fun = lambda tt, yy: rhs(P, tt, yy, canopy, chute_air, mortar_force)
     r = solve_ivp(fun, (t, t1), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
-                  events=event)
+                  events=event, max_step=max_step)
     if r.status < 0:
       raise RuntimeError(f"reference: solve_ivp failed in phase {phase}: {r.message}")
     sol.nfev += r.nfev

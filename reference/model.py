@@ -170,8 +170,9 @@ def riser(P: Params, X1, R1, C1, O1, X3, R3, C3, O3) -> dict:
 
   Returns dict: L (m), L_dot (m/s), e (3,) unit vector confluence -> attach in E, T (N,
   tension >= 0: K (L - L0) + c L_dot, the damping clamped so T >= 0, 0 when slack),
-  gamma2, theta2 (rad: riser azimuth and angle from Z_E, phi2 = 0 by the swivel),
-  P2, Q2 (rad/s, [44]-[45]).
+  gamma2, theta2 (rad: riser azimuth and angle from Z_E), P2, Q2 (rad/s, [44]-[45]): the
+  rates of the riser's direction, e' = Q2 x2 - P2 y2, in the frame of [1] with Z2 = e and
+  phi2 = 0. (The swivel, R2 = 0, only says how x2 and y2 turn about Z2; no force depends on it.)
   """
   rc = np.array([0.0, 0.0, P.Ls])
   ra = np.array([0.0, 0.0, -P.LA])

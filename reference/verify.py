@@ -12,7 +12,9 @@ Measures and tolerances (issue 4):
                   body over the run (roll included), against 0.5 deg;
   position        the largest distance between the two codes' positions of a body over the
                   run, against 0.1 % of the distance that body travelled (reference path length).
-Each case gives five rows: tension, SPV and parachute attitude, SPV and parachute position.
+Each case gives six rows: tension, SPV and parachute attitude, SPV and parachute position, and
+a precondition: no logged sample of chutedyn's taut riser wraps the aft cover (the reference has
+no wrap; a slack riser's path carries no force).
 """
 
 from __future__ import annotations
@@ -79,7 +81,8 @@ def read_mcap(path: Path) -> dict:
       else:
         rows[channel.topic].append(msg)
   out = {"t": np.array([m["t_s"] for m in rows["/riser"]]),
-         "tension_N": np.array([m["tension_N"] for m in rows["/riser"]]), "events": events}
+         "tension_N": np.array([m["tension_N"] for m in rows["/riser"]]),
+         "wrapped": np.array([bool(m["wrapped"]) for m in rows["/riser"]]), "events": events}
   for b in ("spv", "parachute"):
     st = rows[f"/{b}/state"]
     out[f"{b}_pos"] = np.array([m["position_m"] for m in st])
@@ -106,6 +109,11 @@ def compare(name: str, c: dict, r: dict) -> list[Row]:
     dist_c = float(np.sum(np.linalg.norm(np.diff(c[f"{b}_pos"], axis=0), axis=1)))
     rows.append(Row(name, f"{label} position: distance travelled (m), max difference",
                     dist_c, dist, err, POSITION_TOL * dist, "m"))
+  # precondition: the reference has no riser wrap on the aft cover, so chutedyn must not wrap
+  # (a slack riser may wrap: at mortar fire the confluence point starts inside the SPV)
+  n_wrap = int(np.sum(c["wrapped"] & (c["tension_N"] > 0.0)))
+  rows.append(Row(name, "taut-riser samples wrapped on the aft cover (none)", n_wrap, 0,
+                  n_wrap, 0, "-"))
   return rows
 
 

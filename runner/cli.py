@@ -1,7 +1,8 @@
-"""Command line: `chutedyn run CASE.toml --out DIR`.
+"""Command line: `chutedyn run CASE.toml --out DIR`; `chutedyn verify [--case NAME] [--json]`.
 
 Exit status: 0 on success, 2 on a malformed case (nothing simulated), 3 when the simulation
-diverged (the log and summary are closed and marked "diverged").
+diverged (the log and summary are closed and marked "diverged"). `verify` exits 0 when every
+check passes, 1 on any failure, 2 on an unknown case name (reference/verify.py).
 """
 
 from __future__ import annotations
@@ -51,6 +52,11 @@ def cmd_run(args) -> int:
   return 0
 
 
+def cmd_verify(args) -> int:
+  from reference.verify import main as verify_main  # lazily: only `verify` needs scipy
+  return verify_main(args)
+
+
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(prog="chutedyn",
                                    description="Parachute / riser / vehicle descent dynamics")
@@ -60,6 +66,13 @@ def main(argv: list[str] | None = None) -> int:
   run.add_argument("--out", required=True, help="output folder")
   run.add_argument("--quiet", action="store_true", help="no progress line")
   run.set_defaults(func=cmd_run)
+  ver = sub.add_parser("verify", help="compare chutedyn with the independent reference "
+                       "(cases/verify/); exit 1 on any failure")
+  ver.add_argument("--case", action="append", metavar="NAME",
+                   help="a case of cases/verify/ by file stem (repeatable; default: all)")
+  ver.add_argument("--json", action="store_true", help="print the table as JSON")
+  ver.add_argument("--out", metavar="DIR", help="keep chutedyn's runs in DIR (default: a temp dir)")
+  ver.set_defaults(func=cmd_verify)
   args = parser.parse_args(argv)
   return args.func(args)
 

@@ -1,0 +1,50 @@
+"""`chutedyn verify`: the MuJoCo model held against the independent reference.
+
+The gate: three of the comparison cases of cases/verify/ (the inflating canopy in both
+apparent-mass forms, and the rolling SPV) must pass every check of issue 4 (tension RMS within
+0.5 % of the peak, attitudes within 0.5 deg, positions within 0.1 % of the distance travelled).
+The full set runs with `chutedyn verify` (about a minute on 2 cores; docs/verification.md).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from reference import integrate
+from reference.verify import CASES_DIR, compare, read_mcap
+from runner.case import load_case
+from runner.cli import main
+from runner.simulate import Simulation
+
+GATE = ("inflation", "inflation_paper", "roll_2rev")
+
+
+def test_chutedyn_matches_the_reference(capsys):
+  argv = ["verify", "--json"] + [x for n in GATE for x in ("--case", n)]
+  rc = main(argv)
+  out = json.loads(capsys.readouterr().out)
+  failed = [r for r in out["rows"] if not r["passed"]]
+  assert rc == 0 and out["passed"] and not failed, failed
+  assert len(out["rows"]) == 6 * len(GATE)
+  for info in out["cases"]:  # the sequence's events agree too (line stretch to 1 us)
+    ls = info["events"]["line_stretch"]
+    assert ls["chutedyn_t_s"] == pytest.approx(ls["reference_t_s"], abs=1e-6)
+
+
+def test_the_comparison_tells_the_apparent_mass_forms_apart(tmp_path):
+  """The checks are sharp enough to fail on a modelling change the size of the Munk moment
+  and the dM_A/dt terms: chutedyn's Kirchhoff run against the reference's paper-form run."""
+  out = tmp_path / "k"
+  Simulation(load_case(CASES_DIR / "inflation.toml")).run(out)
+  c = read_mcap(out / "run.mcap")
+  r = integrate.run(load_case(CASES_DIR / "inflation_paper.toml")).sample(c["t"])
+  rows = compare("mismatch", c, r)
+  tension = rows[0]
+  assert not tension.passed and tension.difference > 2 * tension.tolerance
+
+
+def test_unknown_case_exits_2(capsys):
+  assert main(["verify", "--case", "no_such_case"]) == 2
+  assert "no_such_case" in capsys.readouterr().err
