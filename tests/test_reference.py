@@ -88,9 +88,7 @@ def test_canopy_moment_turns_the_axis_toward_the_velocity(tmp_path):
 def _steady(P, v):
   """Vertical descent at speed v: parachute above the SPV, riser along Z_E, in earth frame E."""
   y = np.zeros(26)
-  q_down = frames.matrix_to_quat(np.diag([1.0, -1.0, -1.0]) @ np.diag([1.0, -1.0, -1.0]))
-  # body z along +Z_E (down) for both: R = identity
-  y[3:7] = y[16:20] = q_down
+  y[3:7] = y[16:20] = [1.0, 0.0, 0.0, 0.0]   # R = identity: body z along +Z_E (down)
   y[9] = y[22] = v                   # W = v: moving along +z (down)
   return y
 
