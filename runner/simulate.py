@@ -172,7 +172,8 @@ class Simulation:
       log.metadata("chutedyn", {"chutedyn_version": runner.__version__,
                                 "mujoco_version": mujoco.__version__, "case": c.name,
                                 "case_file": c.path, "integrator": c.run.integrator,
-                                "timestep_s": dt, "world_frame": "x down-range, y left, z up"})
+                                "timestep_s": dt, "world_frame": "x down-range, y left, z up",
+                                "full_cds_m2": repr(self.stages["full"].drag_area)})
     seq.event("mortar_fire", 0.0, mortar_force_N=self.mortar.step_force(dt),
               impulse_N_s=self.mortar.impulse)
     if log:
