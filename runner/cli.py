@@ -1,7 +1,9 @@
-"""Command line: `chutedyn run CASE.toml --out DIR`.
+"""Command line: `chutedyn run CASE.toml --out DIR [--video]`, `chutedyn render RUN.mcap --out
+run.mp4` (runner/render_cli.py).
 
-Exit status: 0 on success, 2 on a malformed case (nothing simulated), 3 when the simulation
-diverged (the log and summary are closed and marked "diverged").
+Exit status: 0 on success, 2 on a malformed case (nothing simulated) or bad render input,
+3 when the simulation diverged (the log and summary are closed and marked "diverged"), 4 when
+no headless OpenGL backend works for rendering.
 """
 
 from __future__ import annotations
@@ -19,6 +21,10 @@ def _progress(t: float, t_end: float, phase: str) -> None:
 
 
 def cmd_run(args) -> int:
+  if args.video:  # MUJOCO_GL must be set before runner.simulate imports mujoco
+    from runner.render_cli import select_backend
+    if select_backend() is None:
+      return 4
   from runner.case import load_case
   from runner.schema import CaseError
   try:
@@ -48,6 +54,9 @@ def cmd_run(args) -> int:
     sys.stderr.write("\n")
   print(format_summary(summary))
   print(f"wrote {out / 'run.mcap'} and {out / 'summary.json'}")
+  if args.video:
+    from runner.render_cli import video_after_run
+    return video_after_run(out)
   return 0
 
 
@@ -59,7 +68,11 @@ def main(argv: list[str] | None = None) -> int:
   run.add_argument("case", help="case file (TOML)")
   run.add_argument("--out", required=True, help="output folder")
   run.add_argument("--quiet", action="store_true", help="no progress line")
+  run.add_argument("--video", action="store_true",
+                   help="then render DIR/run.mcap to DIR/run.mp4 (default render options)")
   run.set_defaults(func=cmd_run)
+  from runner.render_cli import add_parser as add_render_parser
+  add_render_parser(sub)
   args = parser.parse_args(argv)
   return args.func(args)
 

@@ -6,6 +6,14 @@ from pathlib import Path
 
 import pytest
 
+from runner.glbackend import BackendError, select
+
+# Rendering needs MUJOCO_GL set before any test module imports mujoco.
+try:
+  GL_BACKEND, GL_ERROR = select(), None
+except BackendError as err:
+  GL_BACKEND, GL_ERROR = None, str(err)
+
 ROOT = Path(__file__).resolve().parents[1]
 NOMINAL = ROOT / "cases" / "queen_match" / "nominal.toml"
 
