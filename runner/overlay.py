@@ -54,6 +54,7 @@ class Overlay:
     self.small = ImageFont.load_default(size=max(8, round(self.size * 0.8)))
     self.span = tape_span_m
     self.tick = _nice(tape_span_m / 8)
+    self._masks = {}
 
   def lines(self, r: Readout) -> list[str]:
     return [f"t = {r.t_s:7.3f} s   {r.phase}",
@@ -95,7 +96,15 @@ class Overlay:
       a = k * self.tick
       y = mid - (a - alt) * px_per_m
       dr.line([x, y, x + 6, y], fill=(255, 255, 255, 255), width=1)
-      dr.text((x + 9, y - self.size * 0.45), f"{a:.0f}", font=self.small,
-              fill=(255, 255, 255, 255))
+      # Tick labels recur from frame to frame: rasterise each once (FreeType is most of the
+      # overlay's cost).
+      label = f"{a:.0f}"
+      mask = self._masks.get(label)
+      if mask is None:
+        _, _, right, bottom = self.small.getbbox(label)
+        mask = Image.new("L", (right, bottom))
+        ImageDraw.Draw(mask).text((0, 0), label, font=self.small, fill=255)
+        self._masks[label] = mask
+      dr.bitmap((round(x + 9), round(y - self.size * 0.45)), mask, fill=(255, 255, 255, 255))
     dr.polygon([(x - 2, mid), (x - 10, mid - 5), (x - 10, mid + 5)], fill=(255, 200, 0, 255))
     dr.text((x - 4, bot + 2), "alt m", font=self.small, fill=(200, 200, 200, 255))

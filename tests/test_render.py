@@ -150,7 +150,7 @@ def test_render_one_second_of_the_nominal_run(gl, nominal_log, tmp_path):
     for key in ("px_spv", "px_parachute"):
       u, v = (int(round(x)) for x in w[key])
       win = np.s_[max(0, v - 20):v + 21, max(0, u - 20):u + 21]
-      # Measured 15 to 24 grey levels; H.264 noise on an unchanged window is below 2.
+      # Measured 15 to 24 levels; the H.264 round trip alone changes such a window by 3.
       assert np.abs(first[win] - last[win]).mean() > 5, f"{key} window at {u, v} unchanged"
   # The canopy is drawn at its current size: the bag (1 ft^2) at t = 0, reefed by t = 0.97 s.
   r0, r1 = where[0]["canopy_radius_m"], where[-1]["canopy_radius_m"]
@@ -202,3 +202,27 @@ def test_run_with_video(gl, tmp_path, capsys):
   reader.close()
   rep = load(out / "run.mcap")
   assert n == round((rep.t_end - rep.t_start) * 30) == 9  # log to 0.295 s at 30 fps
+
+
+def test_backend_falls_back_to_osmesa_when_egl_fails(tmp_path):
+  """A fresh process with no MUJOCO_GL, where EGL cannot start (an EGL device index that does
+  not exist), chooses OSMesa, and a frame renders with it."""
+  import os
+  import subprocess
+  import sys
+  env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+  env["MUJOCO_EGL_DEVICE_ID"] = "99"
+  code = ("from runner.glbackend import select, probe\n"
+          "assert 'MUJOCO_EGL_DEVICE_ID' in probe('egl'), probe('egl')\n"
+          "print(select())\n"
+          "import mujoco\n"
+          "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><light pos=\"0 0 3\"/>"
+          "<geom type=\"sphere\" size=\"0.5\"/></worldbody></mujoco>')\n"
+          "d = mujoco.MjData(m); mujoco.mj_forward(m, d)\n"
+          "with mujoco.Renderer(m, 64, 64) as r:\n"
+          "  r.update_scene(d); img = r.render()\n"
+          "print(int(img[32, 32].sum() > 0), int(img[0, 0].sum() == 0))\n")
+  r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                     cwd=conftest.ROOT, timeout=120)
+  assert r.returncode == 0, r.stderr
+  assert r.stdout.split() == ["osmesa", "1", "1"]  # sphere lit at the centre, black corner
