@@ -192,7 +192,8 @@ class ReplayRenderer:
     scenery.add_polyline(sc, pts, max(0.01, 0.9 * px),
                          scenery.SLACK_RGBA if state == "slack" else scenery.RISER_RGBA)
     scenery.add_lattice(sc, self.cam.lookat, self.spacing, self.reach,
-                        max(0.01 * self.spacing, 1.2 * px))
+                        max(0.01 * self.spacing, 2.5 * px), eye=np.array(sc.camera[0].pos),
+                        near=0.6 * self.distance)
     rgb = r.render()
     # With the skybox off the GL clear colour is black and nothing lit is exactly black
     # (headlight ambient): paint the background as a sky, cheaper than the skybox texture.

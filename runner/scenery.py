@@ -168,10 +168,11 @@ def add_suspension_lines(scene, d, body_id: int, confluence, rim_centre, radius:
     add_segment(scene, confluence, rim, line_radius, LINE_RGBA)
 
 
-def add_lattice(scene, centre, spacing: float, reach: float, size: float,
-                budget: int = 1500) -> int:
+def add_lattice(scene, centre, spacing: float, reach: float, size: float, eye=None,
+                near: float = 0.0, budget: int = 1500) -> int:
   """World-fixed markers (small boxes of half-size `size` m) at every multiple of `spacing` (m)
-  within `reach` (m, per axis) of `centre`. Returns the number drawn (at most `budget`)."""
+  within `reach` (m, per axis) of `centre`, leaving out those nearer than `near` (m) to the
+  camera position `eye` (they would fill the view). Returns the number drawn (<= `budget`)."""
   lo = np.ceil((np.asarray(centre) - reach) / spacing).astype(int)
   hi = np.floor((np.asarray(centre) + reach) / spacing).astype(int)
   n = 0
@@ -181,9 +182,11 @@ def add_lattice(scene, centre, spacing: float, reach: float, size: float,
       for k in range(lo[2], hi[2] + 1):
         if n >= budget or scene.ngeom >= scene.maxgeom:
           return n
+        p = np.array([i, j, k], dtype=float) * spacing
+        if eye is not None and np.linalg.norm(p - eye) < near:
+          continue
         g = _next(scene)
-        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_BOX, half,
-                            np.array([i, j, k], dtype=float) * spacing, _EYE3, MARK_RGBA)
+        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_BOX, half, p, _EYE3, MARK_RGBA)
         g.category = mujoco.mjtCatBit.mjCAT_DECOR
         n += 1
   return n
