@@ -17,7 +17,8 @@ CLI does); this module imports mujoco.
 Cameras (all follow the bodies; distances are fixed per clip so that the scale stays fixed):
   side    looks along +y (x down-range to the right, z up) at the midpoint of the SPV and the
           canopy, from a distance that fits their largest separation in the clip.
-  chase   looks along the SPV's velocity (elevation clamped to [-80, -10] deg), from 30 deg
+  chase   looks along the SPV's velocity (elevation clamped to [-55, -10] deg, so that the canopy
+          does not hide the SPV below it in a vertical descent), from 30 deg
           to the side of the clip's mean down-range direction, same distance as side.
   follow  close on the SPV (2.5 SPV lengths), from behind and above: the aft cover and where
           the riser leaves it.
@@ -165,7 +166,7 @@ class ReplayRenderer:
       vel = v[self.spv_vadr:self.spv_vadr + 3]
       sp = float(np.linalg.norm(vel))
       el = math.degrees(math.asin(vel[2] / sp)) if sp > 0 else -45.0
-      cam.azimuth, cam.elevation = self.azimuth_chase, min(-10.0, max(-80.0, el))
+      cam.azimuth, cam.elevation = self.azimuth_chase, min(-10.0, max(-55.0, el))
 
   def frame(self, t: float) -> tuple[np.ndarray, dict]:
     """The frame at sim time t (s): RGB (H, W, 3) uint8, and a dict with the readout values

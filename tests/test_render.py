@@ -226,3 +226,25 @@ def test_backend_falls_back_to_osmesa_when_egl_fails(tmp_path):
                      cwd=conftest.ROOT, timeout=120)
   assert r.returncode == 0, r.stderr
   assert r.stdout.split() == ["osmesa", "1", "1"]  # sphere lit at the centre, black corner
+
+
+@pytest.mark.parametrize("camera", ["side", "chase", "follow"])
+def test_cameras_keep_the_bodies_in_view(gl, nominal_log, camera):
+  """Over the whole nominal log (mortar fire to aft cover release), each preset keeps the SPV
+  in the frame and drawn at its pixel; side and chase keep the parachute in the frame too."""
+  from runner.render import ReplayRenderer, RenderOptions, frame_times
+  rep = load(nominal_log)
+  opts = RenderOptions(width=320, height=240, camera=camera)
+  rr = ReplayRenderer(rep, opts, frame_times(rep, opts))
+  sky = rr.sky[:, 0, :].astype(float)
+  try:
+    for t in (0.0, 0.25, 1.0, 6.1, 16.4):  # mortar, snatch, reefed, full inflation, release
+      img, w = rr.frame(t)
+      u, v = w["px_spv"]
+      assert 0 <= u < 320 and 0 <= v < 240, f"t = {t}: SPV out of view at {u, v}"
+      assert _sky_distance(img, u, v, sky) > 40, f"t = {t}: no SPV at its pixel"
+      if camera != "follow":
+        u, v = w["px_parachute"]
+        assert 0 <= u < 320 and 0 <= v < 240, f"t = {t}: parachute out of view at {u, v}"
+  finally:
+    rr.close()
