@@ -248,3 +248,44 @@ def test_cameras_keep_the_bodies_in_view(gl, nominal_log, camera):
         assert 0 <= u < 320 and 0 <= v < 240, f"t = {t}: parachute out of view at {u, v}"
   finally:
     rr.close()
+
+
+def test_riser_drawn_along_the_tendon_path(nominal_log):
+  """The drawn riser has the tendon's length when taut or wrapped (the arc over the cover
+  included, its points on the wrap sphere), and the unstretched length when slack."""
+  import mujoco
+  from runner.scenery import riser_points
+  rep = load(nominal_log)
+  m = mujoco.MjModel.from_xml_string(rep.xml)
+  d = mujoco.MjData(m)
+  tid, spv = m.tendon("riser").id, m.body("spv").id
+  cover = m.geom("aft_cover").id
+  l0 = float(m.tendon_lengthspring[tid, 1])
+  poly_len = lambda p: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+  i8 = int(np.searchsorted(rep.t, 8.0))  # full open, taut, not wrapped
+  d.qpos[:] = rep.qpos[i8]
+  mujoco.mj_forward(m, d)
+  pts, state = riser_points(m, d, tid, l0, downwind=[0, 0, 1])
+  assert state == "taut" and len(pts) == 2
+  assert poly_len(pts) == pytest.approx(d.ten_length[tid], abs=1e-12)
+  # Turn the SPV 120 deg about world y at its CM: the riser now wraps the cover, and stays taut.
+  q = rep.qpos[i8].copy()
+  turn = _quat_axis_angle([0, 1, 0], math.radians(120))
+  res = np.zeros(4)
+  mujoco.mju_mulQuat(res, turn, q[3:7])
+  q[3:7] = res
+  d.qpos[:] = q
+  mujoco.mj_forward(m, d)
+  pts, state = riser_points(m, d, tid, l0, downwind=[0, 0, 1])
+  assert state == "wrapped" and d.ten_length[tid] > l0
+  # 12 chords of an arc of at most 90 deg on r = 0.279 m (0.44 m): short by th^2 / 24 of it,
+  # th = 7.5 deg, so by less than 3.2e-4 m.
+  assert 0 <= d.ten_length[tid] - poly_len(pts) < 3.2e-4
+  on_sphere = np.linalg.norm(pts[1:-1] - d.geom_xpos[cover], axis=1)
+  np.testing.assert_allclose(on_sphere, m.geom_size[cover, 0], atol=1e-9)
+  # t = 0: the pack in the tube, the riser slack (2.92 m apart, 9.14 m long) and wrapped.
+  d.qpos[:] = rep.qpos[0]
+  mujoco.mj_forward(m, d)
+  pts, state = riser_points(m, d, tid, l0, downwind=[-73.0, 0, 200.0])
+  assert state == "slack" and d.ten_length[tid] < l0
+  assert poly_len(pts) == pytest.approx(l0, rel=5e-3)  # 16 chords of the parabola
