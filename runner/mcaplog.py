@@ -20,7 +20,8 @@ nanoseconds from mortar fire (t = 0 at 0 ns); Foxglove's Plot panel shows them o
   /tf                            foxglove.FrameTransform, world -> spv and world -> parachute;
                                  its `timestamp` is the sim time.
 Attachments: the case file(s) as read, and the generated MJCF. Metadata "chutedyn": versions,
-case name, integrator, timestep; "run": status (complete, diverged or interrupted).
+case name, integrator, timestep, full-open drag area full_cds_m2 (scales the canopy in replay
+videos); "run": status (complete, diverged or interrupted).
 """
 
 from __future__ import annotations

@@ -258,7 +258,7 @@ def test_riser_drawn_along_the_tendon_path(nominal_log):
   rep = load(nominal_log)
   m = mujoco.MjModel.from_xml_string(rep.xml)
   d = mujoco.MjData(m)
-  tid, spv = m.tendon("riser").id, m.body("spv").id
+  tid = m.tendon("riser").id
   cover = m.geom("aft_cover").id
   l0 = float(m.tendon_lengthspring[tid, 1])
   poly_len = lambda p: float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
