@@ -138,6 +138,8 @@ class ForceModel:
     #: per step, not per RK4 stage, so that its impulse does not depend on how d.time rounds.
     self.mortar_force = 0.0
     self.aoa_at_reference = False
+    #: runner.contact.ContactProbe measured at each captured call (snap["contact"]), or None
+    self.contact = None
 
   def __call__(self, m, d) -> None:
     t = d.time
@@ -254,6 +256,8 @@ class ForceModel:
                         "force_world": fw1, "moment_body": mb1, "apparent_mass": masses,
                         "apparent_force_body": am_f, "apparent_moment_body": am_m},
       })
+      if self.contact is not None:
+        self.snap["contact"] = self.contact.measure(m, d, tension, length > self.l0)
       self.snap["spv"].update(self._body_state(d, self.spv, v3, qv[so + 3:so + 6].tolist()))
       self.snap["parachute"].update(self._body_state(d, self.chute, v1, w1))
 

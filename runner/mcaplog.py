@@ -13,6 +13,11 @@ nanoseconds from mortar fire (t = 0 at 0 ns); Foxglove's Plot panel shows them o
                                  (body frame, N m); CdS and apparent masses for the parachute.
   /riser                         length, unstretched length, tension and its parts, rate, angle
                                  to the SPV axis, whether it wraps the aft cover.
+  /contact                       riser/SPV contact (runner/contact.py): in_contact, wrapped,
+                                 contact point (cover_angle_deg from the aft pole, azimuth_deg
+                                 around the axis, hull_distance_m from the aft end), arc_deg,
+                                 normal_force_N and its world vector, tension_N,
+                                 hull_penetration_m, wrap_singular.
   /phase                         the current phase (runner/sequence.py).
   /loads                         mortar reaction force on the SPV (N, along +z3).
   /state                         MuJoCo qpos and qvel, for exact replay.
@@ -58,6 +63,14 @@ RISER = _obj({
     "wrapped": {"type": "boolean"},
 }, "chutedyn.Riser")
 
+_NUM_OR_NULL = {"type": ["number", "null"]}
+CONTACT = _obj({
+    "t_s": NUM, "in_contact": {"type": "boolean"}, "wrapped": {"type": "boolean"},
+    "cover_angle_deg": _NUM_OR_NULL, "azimuth_deg": _NUM_OR_NULL, "hull_distance_m": _NUM_OR_NULL,
+    "arc_deg": NUM, "normal_force_N": NUM, "normal_force_world_N": VEC3, "tension_N": NUM,
+    "hull_penetration_m": NUM, "wrap_singular": {"type": "boolean"},
+}, "chutedyn.Contact")
+
 PHASE = _obj({"t_s": NUM, "phase": {"type": "string"}}, "chutedyn.Phase")
 LOADS = _obj({"t_s": NUM, "mortar_force_N": NUM}, "chutedyn.Loads")
 STATE = _obj({"t_s": NUM, "qpos": {"type": "array", "items": NUM},
@@ -82,7 +95,8 @@ FRAME_TRANSFORM = {
 
 TOPICS = {
     "/spv/state": BODY_STATE, "/parachute/state": BODY_STATE,
-    "/spv/aero": AERO, "/parachute/aero": AERO, "/riser": RISER, "/phase": PHASE,
+    "/spv/aero": AERO, "/parachute/aero": AERO, "/riser": RISER, "/contact": CONTACT,
+    "/phase": PHASE,
     "/loads": LOADS, "/state": STATE, "/events": EVENT, "/tf": FRAME_TRANSFORM,
 }
 

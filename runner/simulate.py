@@ -24,6 +24,7 @@ from aero.coefficients import StageCoefficients, VehicleCoefficients
 from aero.mortar import Mortar
 from aero.tables import Table1D, Table2D
 from models import ParachuteGeometry, RiserGeometry, VehicleGeometry, build_mjcf
+from runner.contact import ContactProbe, ContactTracker
 from runner.forces import CanopyState, ForceModel, installed
 from runner.mcaplog import McapLog
 from runner.sequence import Sequence
@@ -101,6 +102,8 @@ class Simulation:
         spv_aero=c.switches.spv_aero, moment_reference_length=p.moment_reference_length,
         aero_reference=p.aero_reference)
     self.forces.aoa_at_reference = p.angle_of_attack_at == "reference_point"
+    self.forces.contact = ContactProbe(self.m)  # None switches contact detection off
+    self.contacts = ContactTracker()
     self.sequence = Sequence(
         canopy=self.canopy, stages=self.stages,
         fill={n: (getattr(p.stages, n).fill_constant, getattr(p.stages, n).growth_exponent)
@@ -199,6 +202,10 @@ class Simulation:
           self._check(snap)
           phase = seq.phase  # the phase during the step just taken
           new = seq.advance(snap, d.time)
+          if "contact" in snap:
+            for ev in self.contacts.update(snap["t"], snap["contact"]):
+              seq.events.append(ev)
+              new.append(ev)
           if log and (steps - 1) % log_every == 0:
             self._log_state(log, snap, phase)
           if log:
@@ -263,6 +270,8 @@ class Simulation:
         "tension_N": snap["tension"], "elastic_N": snap["elastic"], "damping_N": snap["damping"],
         "rate_m_s": snap["rate"], "angle_to_spv_axis_deg": snap["riser_angle_deg"],
         "wrapped": snap["wrapped"]})
+    if "contact" in snap:
+      log.write("/contact", t, {"t_s": t, **snap["contact"]})
     log.write("/phase", t, {"t_s": t, "phase": phase})
     log.write("/loads", t, {"t_s": t, "mortar_force_N": snap["mortar_force"]})
     log.write("/state", t, {"t_s": t, "qpos": snap["mj_qpos"], "qvel": snap["mj_qvel"]})
