@@ -1,4 +1,5 @@
-"""Command line: `chutedyn run CASE.toml --out DIR`.
+"""Command line: `chutedyn run CASE.toml --out DIR`, `chutedyn events RUN.mcap [--json]`,
+`chutedyn plot RUN.mcap --out DIR`.
 
 Exit status: 0 on success, 2 on a malformed case (nothing simulated), 3 when the simulation
 diverged (the log and summary are closed and marked "diverged").
@@ -51,6 +52,27 @@ def cmd_run(args) -> int:
   return 0
 
 
+def cmd_events(args) -> int:
+  import json
+  from runner.events import analyse, format_table
+  if not Path(args.mcap).is_file():
+    print(f"chutedyn: {args.mcap}: no such file", file=sys.stderr)
+    return 2
+  res = analyse(args.mcap)
+  print(json.dumps(res, indent=2) if args.json else format_table(res))
+  return 0
+
+
+def cmd_plot(args) -> int:
+  from runner.plot import plot_run
+  if not Path(args.mcap).is_file():
+    print(f"chutedyn: {args.mcap}: no such file", file=sys.stderr)
+    return 2
+  for p in plot_run(args.mcap, args.out):
+    print(f"wrote {p}")
+  return 0
+
+
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(prog="chutedyn",
                                    description="Parachute / riser / vehicle descent dynamics")
@@ -60,6 +82,14 @@ def main(argv: list[str] | None = None) -> int:
   run.add_argument("--out", required=True, help="output folder")
   run.add_argument("--quiet", action="store_true", help="no progress line")
   run.set_defaults(func=cmd_run)
+  ev = sub.add_parser("events", help="contact episodes, tumbles, riser angle, settling of a run")
+  ev.add_argument("mcap", help="a chutedyn run.mcap")
+  ev.add_argument("--json", action="store_true", help="print JSON instead of a table")
+  ev.set_defaults(func=cmd_events)
+  pl = sub.add_parser("plot", help="PNG time histories of a run")
+  pl.add_argument("mcap", help="a chutedyn run.mcap")
+  pl.add_argument("--out", required=True, help="output folder for the PNGs")
+  pl.set_defaults(func=cmd_plot)
   args = parser.parse_args(argv)
   return args.func(args)
 

@@ -30,7 +30,7 @@ Definitions:
   the case file's `initial.attitude` (0 nose-first, 180 base-first). It is unwrapped across
   samples; exact for motion in the x-z plane (every case so far), a projection otherwise.
   A tumble is a 360 deg change of theta from its running extreme since the last tumble:
-  start_s is the time of that extreme, end_s the time the 360 deg is reached; direction is
+  start_s is the last time theta was at that extreme, end_s the time the 360 deg is reached; direction is
   "positive" (theta increasing) or "negative".
 """
 
@@ -217,10 +217,12 @@ def tumbles(series: list) -> list[dict]:
   t, a = series[0]
   lo = hi = (a, t)
   for t, a in series[1:]:
-    if a < lo[0]:
-      lo = (a, t)
-    if a > hi[0]:
-      hi = (a, t)
+    # the extreme's time is the last time it was held (to 1e-6 deg): a pause at the extreme
+    # before tumbling belongs to the time before the tumble
+    if a <= lo[0] + 1e-6:
+      lo = (min(a, lo[0]), t)
+    if a >= hi[0] - 1e-6:
+      hi = (max(a, hi[0]), t)
     if a - lo[0] >= 360.0:
       out.append({"start_s": lo[1], "end_s": t, "direction": "positive"})
       lo = hi = (a, t)
