@@ -16,7 +16,8 @@ from tests.conftest import ROOT
 
 EXPECTED_ORDER = ["mortar_fire", "mortar_exit", "line_stretch", "reefed_open", "disreef",
                   "full_open", "aft_cover_release"]
-TOPICS = {"/spv/state", "/parachute/state", "/spv/aero", "/parachute/aero", "/riser", "/phase",
+TOPICS = {"/spv/state", "/parachute/state", "/spv/aero", "/parachute/aero", "/riser", "/contact",
+          "/phase",
           "/loads", "/state", "/events", "/tf"}
 
 
@@ -68,7 +69,8 @@ def test_mcap_reads_back_with_every_channel(nominal_run):
     attachments = {a.name for a in reader.iter_attachments()}
     metadata = {m.name: m.metadata for m in reader.iter_metadata()}
   n = 16500 // 5  # 200 Hz of 16.5 s at 1 ms
-  for topic in ("/spv/state", "/parachute/state", "/spv/aero", "/riser", "/phase", "/state"):
+  for topic in ("/spv/state", "/parachute/state", "/spv/aero", "/riser", "/contact", "/phase",
+                "/state"):
     assert counts[topic] == n
   assert counts["/tf"] == 2 * n
   assert "nominal.toml" in attachments and "model.xml" in attachments
