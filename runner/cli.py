@@ -1,5 +1,6 @@
 """Command line: `chutedyn run CASE.toml --out DIR [--video]`, `chutedyn render RUN.mcap --out
-run.mp4` (runner/render_cli.py), `chutedyn verify [--case NAME] [--json]` (reference/verify.py).
+run.mp4` (runner/render_cli.py), `chutedyn events RUN.mcap [--json]`, `chutedyn plot RUN.mcap
+--out DIR`, `chutedyn verify [--case NAME] [--json]` (reference/verify.py).
 
 Exit status: 0 on success, 2 on a malformed case (nothing simulated) or bad render input,
 3 when the simulation diverged (the log and summary are closed and marked "diverged"), 4 when
@@ -66,6 +67,27 @@ def cmd_verify(args) -> int:
   return verify_main(args)
 
 
+def cmd_events(args) -> int:
+  import json
+  from runner.events import analyse, format_table
+  if not Path(args.mcap).is_file():
+    print(f"chutedyn: {args.mcap}: no such file", file=sys.stderr)
+    return 2
+  res = analyse(args.mcap)
+  print(json.dumps(res, indent=2) if args.json else format_table(res))
+  return 0
+
+
+def cmd_plot(args) -> int:
+  from runner.plot import plot_run
+  if not Path(args.mcap).is_file():
+    print(f"chutedyn: {args.mcap}: no such file", file=sys.stderr)
+    return 2
+  for p in plot_run(args.mcap, args.out):
+    print(f"wrote {p}")
+  return 0
+
+
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(prog="chutedyn",
                                    description="Parachute / riser / vehicle descent dynamics")
@@ -86,6 +108,14 @@ def main(argv: list[str] | None = None) -> int:
   ver.set_defaults(func=cmd_verify)
   from runner.render_cli import add_parser as add_render_parser
   add_render_parser(sub)
+  ev = sub.add_parser("events", help="contact episodes, tumbles, riser angle, settling of a run")
+  ev.add_argument("mcap", help="a chutedyn run.mcap")
+  ev.add_argument("--json", action="store_true", help="print JSON instead of a table")
+  ev.set_defaults(func=cmd_events)
+  pl = sub.add_parser("plot", help="PNG time histories of a run")
+  pl.add_argument("mcap", help="a chutedyn run.mcap")
+  pl.add_argument("--out", required=True, help="output folder for the PNGs")
+  pl.set_defaults(func=cmd_plot)
   args = parser.parse_args(argv)
   return args.func(args)
 

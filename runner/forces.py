@@ -149,6 +149,8 @@ class ForceModel:
     #: per step, not per RK4 stage, so that its impulse does not depend on how d.time rounds.
     self.mortar_force = 0.0
     self.aoa_at_reference = False
+    #: runner.contact.ContactProbe measured at each captured call (snap["contact"]), or None
+    self.contact = None
 
   def __call__(self, m, d) -> None:
     t = d.time
@@ -295,6 +297,8 @@ class ForceModel:
                         "vel_body": (u1, vv1, ww1),
                         "apparent_force_body": am_f, "apparent_moment_body": am_m},
       })
+      if self.contact is not None:
+        self.snap["contact"] = self.contact.measure(m, d, tension, length > rs.unstretched)
       self.snap["spv"].update(self._body_state(d, self.spv, v3, qv[so + 3:so + 6].tolist()))
       self.snap["parachute"].update(self._body_state(d, self.chute, v1, w1))
 
