@@ -14,8 +14,8 @@ Keys (SI units, named in each key):
           drag, and the other terms of the budget and its residual),
   steps, wall_s, sim_s_per_wall_s, versions.
 `pflanz` is Knacke's estimate for each filling (aero/opening.py), with m the whole system's
-mass, v0 and rho the parachute's airspeed and air density at the start of filling, t_f the
-filling time and CdS_0 the stage's steady drag area; `simulated_N` is the peak riser tension of
+mass, v0 the speed of its centre of mass and rho the air density at the parachute at the start
+of filling, t_f the filling time and CdS_0 the stage's steady drag area; `simulated_N` is the peak riser tension of
 that phase, which is less than the canopy force by the parachute's own inertia.
 `final.terminal_speed_m_s` is the analytic equilibrium speed sqrt(2 m g / (rho CdS_total)) of the
 whole system at the final altitude, with CdS_total the drogue's current drag area plus the SPV's
@@ -108,7 +108,11 @@ def pflanz(sim, peaks: dict) -> dict:
     mass = sim.case.spv.mass + sim.case.parachute.mass
     rho = at["parachute"]["rho"]
     cds = sim.stages[stage].drag_area
-    v0 = fl.speed
+    # v0: the speed of the system's centre of mass, which the snatch brings the canopy up to
+    # within a few ms (the filling time itself used the canopy's own airspeed)
+    m1, m3 = sim.case.parachute.mass, sim.case.spv.mass
+    v1, v3 = at["parachute"]["vel"], at["spv"]["vel"]
+    v0 = math.sqrt(sum(((m1 * a1 + m3 * a3) / (m1 + m3)) ** 2 for a1, a3 in zip(v1, v3)))
     a = ballistic_parameter(mass, rho, cds, v0, fl.t_f)
     x1 = force_reduction_factor(a, st.growth_exponent)
     q0 = 0.5 * rho * v0 * v0
