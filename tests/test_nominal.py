@@ -51,7 +51,7 @@ def test_summary_keys_and_plausible_values(nominal_run):
   assert 9000 < f["altitude_m"] / 0.3048 < 10500
   assert 1.0 < f["speed_m_s"] / f["terminal_speed_m_s"] < 1.06
   assert f["spv_angle_of_attack_deg"] < 5.0
-  assert s["steps"] == 16500
+  assert s["steps"] == 33000
 
 
 def test_mcap_reads_back_with_every_channel(nominal_run):
@@ -70,7 +70,7 @@ def test_mcap_reads_back_with_every_channel(nominal_run):
       first.setdefault(ch.topic, json.loads(msg.data))
     attachments = {a.name for a in reader.iter_attachments()}
     metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-  n = 16500 // 5  # 200 Hz of 16.5 s at 1 ms
+  n = 33000 // 10  # 200 Hz of 16.5 s at 0.5 ms
   for topic in ("/spv/state", "/parachute/state", "/spv/aero", "/riser", "/contact", "/phase",
                 "/state"):
     assert counts[topic] == n
