@@ -185,7 +185,8 @@ class Sequence:
       self.phase = "full_inflation"
     if self.phase == "reefed_inflation" and (t_open := self._opened(t_next)) is not None:
       self.phase = "reefed"
-      new.append(self.event("reefed_open", t_open))
+      if not self.fixed:
+        new.append(self.event("reefed_open", t_open))
     if self.phase in ("reefed_inflation", "reefed") and t_next >= self.disreef - 1e-9:
       v = snap["parachute"]["speed"]
       fl = self._fill("full", t_next, v)
@@ -196,7 +197,8 @@ class Sequence:
                             filling_time_s=fl.t_f if fl else None))
     if self.phase == "full_inflation" and (t_open := self._opened(t_next)) is not None:
       self.phase = "full"
-      new.append(self.event("full_open", t_open))
+      if not self.fixed:
+        new.append(self.event("full_open", t_open))
     self._track_peaks(snap, tension, t)
     if tension > self.attach_peak[0]:
       self.attach_peak = (tension, t, tuple(snap["attach_direction_body"]))

@@ -257,6 +257,14 @@ class Simulation:
       for name, pk in summary["peaks"].items():
         log.write("/events", pk["t_s"], {"t_s": pk["t_s"], "name": f"peak_{name}",
                                          "riser_tension_N": pk["riser_tension_N"]})
+      loads = summary["loads"]
+      log.write("/events", 0.0, {"t_s": 0.0, "name": "peak_mortar_reaction",
+                                 "force_N": loads["mortar_reaction_peak_N"]})
+      att = loads["attach_point"]
+      if att["t_s"] is not None:
+        log.write("/events", att["t_s"], {"t_s": att["t_s"], "name": "peak_attach_point",
+                                          "force_N": att["peak_force_N"],
+                                          "direction_spv": att["direction_spv"]})
       if status == "diverged":
         log.write("/events", seq.events[-1]["t_s"], seq.events[-1])
       log.metadata("run", {"status": status, "steps": steps, "wall_s": f"{wall:.3f}"})

@@ -106,3 +106,67 @@ def test_every_problem_is_reported_at_once(tmp_path):
   p = write_case(tmp_path, '[spv]\nmass = "-1 kg"\ndiameter = "3 s"\n')
   problems, _ = _problems(p)
   assert {k for _, k, _ in problems} == {"spv.mass", "spv.diameter"}
+
+
+def test_riser_attenuator_and_material_keys_are_checked(tmp_path):
+  p = write_case(tmp_path, """name = "bad_riser"
+[riser.break_ties]
+strength = { unit = "lbf", values = [200, 200] }
+released_length = { unit = "ft", values = [1] }
+[riser.ripstitch]
+tear_force = "-4000 lbf"
+stroke = "3 kg"
+""")
+  problems, text = _problems(p)
+  keys = {k for _, k, _ in problems}
+  assert keys == {"riser.ripstitch.tear_force",          # non-physical value
+                  "riser.ripstitch.stroke"}              # wrong dimension
+  assert str(p.resolve()) in text
+
+
+def test_riser_cross_checks(tmp_path):
+  p = write_case(tmp_path, """name = "bad_ties"
+[riser.break_ties]
+strength = { unit = "lbf", values = [200, 200] }
+released_length = { unit = "ft", values = [1] }
+""")
+  problems, _ = _problems(p)
+  assert [k for _, k, _ in problems] == ["riser.break_ties.released_length"]
+  p = write_case(tmp_path, """name = "long_loops"
+[riser.break_ties]
+strength = { unit = "lbf", values = [200] }
+released_length = { unit = "ft", values = [31] }
+""", name="long.toml")
+  problems, text = _problems(p)
+  assert [k for _, k, _ in problems] == ["riser.break_ties.released_length"]
+  assert "shorter in total" in text
+  p = write_case(tmp_path, """name = "bad_curve"
+[riser]
+axial_stiffness = false
+[riser.load_curve]
+strain = [0, 0.1, 0.05]
+load = { unit = "kN", values = [0, 10, 20] }
+""", name="curve.toml")
+  problems, _ = _problems(p)
+  assert [k for _, k, _ in problems] == ["riser.load_curve"]
+  p = write_case(tmp_path, """name = "both"
+[riser.load_curve]
+strain = [0, 0.1]
+load = { unit = "kN", values = [0, 10] }
+""", name="both.toml")
+  problems, text = _problems(p)
+  assert [k for _, k, _ in problems] == ["riser.axial_stiffness"] and "exactly one" in text
+
+
+def test_new_inflation_keys_are_checked(tmp_path):
+  p = write_case(tmp_path, """name = "bad_fill"
+[parachute]
+inflation = "pressure"
+[parachute.stages.full]
+overshoot = 0.8
+[switches]
+fixed_stage = "open"
+""")
+  problems, _ = _problems(p)
+  assert {k for _, k, _ in problems} == {"parachute.inflation", "parachute.stages.full.overshoot",
+                                         "switches.fixed_stage"}

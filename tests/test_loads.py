@@ -250,7 +250,13 @@ def test_distance_filling_ends_after_n_d0_of_air(tmp_path):
 
 
 def test_nominal_reports_loads_and_closes_its_energy_budget(nominal_run):
-  s, _ = nominal_run
+  s, out = nominal_run
+  with open(out / "run.mcap", "rb") as f:
+    logged = {json.loads(m.data)["name"]: json.loads(m.data)
+              for _, _, m in make_reader(f).iter_messages(topics=["/events"])}
+  for name in list(s["peaks"]) + ["mortar_reaction", "attach_point"]:
+    assert f"peak_{name}" in logged
+  assert logged["peak_attach_point"]["force_N"] == s["loads"]["attach_point"]["peak_force_N"]
   e = s["energy_J"]
   for k in ("kinetic_at_line_stretch", "break_ties", "ripstitch", "riser_damping", "drag"):
     assert math.isfinite(e[k]) and e[k] >= 0.0
@@ -274,3 +280,16 @@ def test_nominal_reports_loads_and_closes_its_energy_budget(nominal_run):
   mortar = s["mortar"]
   assert s["loads"]["mortar_reaction_peak_N"] == pytest.approx(
       mortar["impulse_N_s"] / mortar["stroke_time_s"], rel=1e-9)
+
+
+def test_fixed_stage_holds_one_drag_area_with_no_filling(tmp_path):
+  _, s = _run(tmp_path, """
+[switches]
+parachute_aero = true
+fixed_stage = "full"
+""", end="0.6 s")
+  names = [e["name"] for e in s["events"]]
+  assert "line_stretch" in names and "reefed_open" not in names and "full_open" not in names
+  full = load_case(NOMINAL).parachute.stages.full
+  cds = {round(r["cds_m2"], 12) for r in _rows(tmp_path, "/parachute/aero")}
+  assert cds == {round(full.C_T[0] * full.reference_area, 12)}
