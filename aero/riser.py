@@ -14,17 +14,24 @@ other along the path.
 * T_b(eps), the backbone: EA eps (linear, EA in N), or a measured load-strain table (nylon,
   Kevlar), interpolated linearly, extrapolated along its last segment.
 * T_d, the damping: viscous, c dL/dt, clamped so that T >= 0; and/or hysteresis: unloading
-  follows a lower curve, T_b (1 - h (1 - tanh(eps_dot / eps_dot_0)) / 2), which gives T_b when
-  loading fast, (1 - h) T_b when unloading fast, and a smooth change between the two.
+  follows a lower curve, T_b (1 - h max(0, tanh(-eps_dot / eps_dot_0))), which is the backbone
+  when loading or at rest (so a curve measured slowly is reproduced), (1 - h) T_b when
+  unloading fast, and continuous between.
 * cap, the attenuators in series: the strength of the next unbroken break-tie (ties break in
   order), and the ripstitch's tear force while its stroke lasts.
 
-The attenuators are rigid-plastic elements. Between steps (`Riser.update`, called with the true
-state at the start of each step) the stretch beyond x_c = T_b^-1(cap) is the element's slip:
-  - a break-tie whose slip is > 0 breaks: it releases its stowed length (L_ref and L0 grow by it)
-    and absorbs the elastic energy stored up to x_c plus cap times the slip (a massless riser
-    cannot give back what it held);
-  - a ripstitch tears by the slip (up to the stroke left) and absorbs cap times the torn length.
+The attenuators act on the riser tension, elastic plus damping, and are advanced between steps
+(`Riser.update`, with the true state at the start of each step):
+  - a break-tie breaks once the tension reaches its strength: it releases its stowed length
+    (L_ref and L0 grow by it) and absorbs the elastic energy the riser held then (a massless
+    riser cannot give it back), plus the strength times any stretch beyond x_c = T_b^-1(cap)
+    reached within the step (a time-step artefact, first order in dt);
+  - a ripstitch tears once the tension reaches its force F. With damping it is a slider in
+    series with the spring and damper: over each step it tears at the rate s that holds
+    T_b + c (dL/dt - s) = F, so the damper sees the spring's rate, not the path's, and the
+    energy it absorbs is the integral of T s. Without damping, or when the damper would relax
+    the spring faster than one step (K_t h / c > 1), it is rigid-plastic: it tears by the slip
+    beyond x_c at each step and absorbs F times the torn length.
 Inside a step the tension never exceeds the cap, so each tie breaks at its strength and a
 tearing ripstitch holds its tear force, whatever the time step.
 
@@ -140,8 +147,12 @@ class Riser:
     hysteresis_rate: eps_dot_0, the strain rate of the loading/unloading change (1/s).
     ties: break-ties, in the order they break.
     ripstitch: a Ripstitch, or None.
-  State (SI): broken (ties broken so far), torn (m), energies absorbed so far (J):
-  tie_energy, rip_energy; and `events`, appended by update().
+    step: the integrator's time step (s), which decides how the ripstitch is integrated.
+  State (SI): broken (ties broken so far), torn (m) and slide_rate (m/s, the ripstitch's
+  tearing rate over the current step), as of time t_state (s); energies absorbed so far (J):
+  tie_energy (of which tie_energy_slip is the within-step stretch beyond x_c, a time-step
+  artefact), and rip_energy for the rigid-plastic ripstitch (a viscous one's energy is the
+  integral of T slide_rate, which the caller accumulates).
   """
 
   length: float
@@ -151,9 +162,13 @@ class Riser:
   hysteresis_rate: float = 1.0
   ties: list = field(default_factory=list)
   ripstitch: Ripstitch | None = None
+  step: float = 1e-3
   broken: int = 0
   torn: float = 0.0
+  slide_rate: float = 0.0
+  t_state: float = 0.0
   tie_energy: float = 0.0
+  tie_energy_slip: float = 0.0
   rip_energy: float = 0.0
 
   def __post_init__(self):
@@ -161,6 +176,7 @@ class Riser:
     if stowed >= self.length:
       raise ValueError("break-tie loops must be shorter in total than the riser")
     self._stowed = stowed
+    self._rip_started = False
     self._set_cap()
 
   # --- state ----------------------------------------------------------------------------
@@ -171,7 +187,7 @@ class Riser:
 
   @property
   def unstretched(self) -> float:
-    """L0 (m): the path length at which the riser comes taut."""
+    """L0 (m): the path length at which the riser comes taut (at t_state)."""
     return self.length - self._stowed + self.torn
 
   def _set_cap(self) -> None:
@@ -186,52 +202,91 @@ class Riser:
       self.cap, self.cap_source = min(caps)
     else:
       self.cap = math.inf
+    self.viscous_tear = self.cap_source == "ripstitch" and self._viscous_ok()
+
+  def _viscous_ok(self) -> bool:
+    """True if the ripstitch is integrated as a slider in series with the spring and damper:
+    the damper must not relax the spring faster than a step (K_t h / c <= 1, K_t the tangent
+    stiffness at the tear force); otherwise the slider is rigid-plastic, positioned between
+    steps, which is exact in the limit of no damping."""
+    c = self.damping
+    if c <= 0.0:
+      return False
+    b = self.backbone
+    e = b.strain_at(self.ripstitch.force)
+    de = 1e-9 * max(1.0, e)
+    k_t = (b.tension(e + de) - b.tension(e)) / de / self.loaded_length
+    return k_t * self.step / c <= 1.0
 
   @property
   def stiffness(self) -> float:
     """Small-strain spring constant EA / L_ref (N/m)."""
     return self.backbone.slope0 / self.loaded_length
 
-  # --- force law (no state change: called at every integrator stage) ---------------------
-  def tension(self, length: float, rate: float) -> tuple[float, float, float]:
-    """Riser tension at path length `length` (m) and rate dL/dt `rate` (m/s).
+  def _torn_at(self, t: float | None) -> tuple[float, float]:
+    """(torn length, slide rate) at time t within the current step."""
+    sr = self.slide_rate
+    if sr == 0.0 or t is None:
+      return self.torn, sr
+    torn = self.torn + sr * max(0.0, t - self.t_state)
+    stroke = self.ripstitch.stroke
+    if torn >= stroke:
+      return stroke, 0.0
+    return torn, sr
 
-    Returns:
-      (T, T_e, T - T_e) in N: the tension, its elastic part (the backbone, capped), and the
-      damping part (viscous plus hysteresis, which is < 0 when unloading). All 0 when slack.
-    """
-    x = length - self.unstretched
-    if x <= 0.0:
-      return 0.0, 0.0, 0.0
+  def _uncapped(self, x: float, rate_el: float) -> tuple[float, float]:
+    """(T_b, T_b with hysteresis plus damping, >= 0) at stretch x (m), element rate (m/s)."""
     lref = self.loaded_length
-    eps = x / lref
-    tb = self.backbone.tension(eps)
+    tb = self.backbone.tension(x / lref)
     t = tb
     if self.hysteresis > 0.0:
-      t = tb * (1.0 - 0.5 * self.hysteresis * (1.0 - math.tanh(rate / lref /
-                                                                 self.hysteresis_rate)))
-    t = max(0.0, t + self.damping * rate)
+      unload = math.tanh(-rate_el / lref / self.hysteresis_rate)
+      if unload > 0.0:
+        t = tb * (1.0 - self.hysteresis * unload)
+    return tb, max(0.0, t + self.damping * rate_el)
+
+  # --- force law (no state change: called at every integrator stage) ---------------------
+  def tension(self, length: float, rate: float,
+              t: float | None = None) -> tuple[float, float, float, float]:
+    """Riser tension at path length `length` (m), rate dL/dt `rate` (m/s), time t (s).
+
+    Returns:
+      (T, T_e, T - T_e, slide rate): the tension, its elastic part (the backbone, capped for a
+      rigid-plastic attenuator) and the rest (damping and hysteresis, < 0 when unloading), in
+      N; and the rate the ripstitch tears at (m/s), whose power T * rate is energy it absorbs.
+      All 0 when slack.
+    """
+    torn, sr = self._torn_at(t)
+    x = length - (self.length - self._stowed + torn)
+    if x <= 0.0:
+      return 0.0, 0.0, 0.0, 0.0
+    tb, tt = self._uncapped(x, rate - sr)
     cap = self.cap
-    te = min(tb, cap)
-    if t > cap:
-      t = cap
-    return t, te, t - te
+    te = tb if self.viscous_tear else min(tb, cap)
+    if tt > cap:
+      tt = cap
+    return tt, te, tt - te, sr
 
   def stored_energy(self, length: float) -> float:
-    """Elastic energy held by the riser (J) at path length `length` (m), up to the cap."""
+    """Elastic energy held by the riser (J) at path length `length` (m) and t_state."""
     x = length - self.unstretched
     if x <= 0.0:
       return 0.0
     lref = self.loaded_length
     eps = x / lref
-    if self.cap < math.inf:
+    if self.cap < math.inf and not self.viscous_tear:
       eps = min(eps, self.backbone.strain_at(self.cap))
     return lref * self.backbone.energy(eps)
 
   # --- attenuators (called with the true state at the start of each step) -----------------
   def update(self, length: float, rate: float, t: float) -> list[dict]:
-    """Breaks ties and tears the ripstitch by the slip at path length `length` (m), rate
-    `rate` (m/s) and time t (s).
+    """Advances the attenuators to the true state at the start of a step: path length
+    `length` (m), rate `rate` (m/s), time t (s).
+
+    A tie breaks once the riser tension (elastic plus damping) reaches its strength. The
+    ripstitch tears once the tension reaches its force: rigid-plastic, by the slip beyond
+    x_c = T_b^-1(F); or, with damping, as a slider in series with the spring and damper, at
+    the rate that holds the tension at F over the step (slide_rate).
 
     Returns:
       Events as dicts: {"name": "break_tie", "index", "strength_N", "tension_N" (the tension
@@ -239,37 +294,58 @@ class Riser:
       "torn_m"}; each with "t_s".
     """
     events = []
+    rs = self.ripstitch
+    self._set_cap()  # damping and step may have been set after construction
+    if self.slide_rate > 0.0:
+      self.torn, _ = self._torn_at(t)
+      self.slide_rate = 0.0
+      if self.torn >= rs.stroke:
+        self.torn = rs.stroke
+        events.append({"name": "ripstitch_end", "t_s": t, "torn_m": self.torn})
+        self._set_cap()
+    self.t_state = t
     for _ in range(len(self.ties) + 2):
       if self.cap == math.inf:
         break
       x = length - self.unstretched
+      if x <= 0.0:
+        break
       lref = self.loaded_length
+      tb, tt = self._uncapped(x, rate)
       xc = lref * self.backbone.strain_at(self.cap)
       slip = x - xc
-      if slip <= 0.0:
+      if tt < self.cap and slip <= 0.0:
         break
       if self.cap_source == "break_tie":
         tie = self.ties[self.broken]
-        e = lref * self.backbone.energy(xc / lref) + self.cap * slip
-        tension = self.tension(length, rate)[0]
+        e_held = lref * self.backbone.energy(min(x, xc) / lref)
+        e = e_held + self.cap * max(0.0, slip)
         self.tie_energy += e
+        self.tie_energy_slip += e - e_held
         self.broken += 1
         self._stowed -= tie.length
         events.append({"name": "break_tie", "t_s": t, "index": self.broken,
-                       "strength_N": tie.strength, "tension_N": tension,
+                       "strength_N": tie.strength, "tension_N": min(tt, self.cap),
                        "released_m": tie.length, "energy_J": e})
-      else:
-        rs = self.ripstitch
-        if self.torn == 0.0:
-          events.append({"name": "ripstitch_start", "t_s": t, "torn_m": 0.0,
-                         "tension_N": self.tension(length, rate)[0]})
-        dtorn = min(slip, rs.stroke - self.torn)
-        self.torn += dtorn
-        self.rip_energy += rs.force * dtorn
-        if self.torn >= rs.stroke - 1e-12:
-          self.torn = rs.stroke
-          events.append({"name": "ripstitch_end", "t_s": t, "torn_m": self.torn})
+        self._set_cap()
+        continue
+      if not self._rip_started:
+        self._rip_started = True
+        events.append({"name": "ripstitch_start", "t_s": t, "torn_m": self.torn,
+                       "tension_N": min(tt, self.cap)})
+      if self.viscous_tear:
+        # T_b + c (rate - s) = F, s >= 0: the slider takes what the damper would exceed
+        self.slide_rate = max(0.0, rate - (self.cap - tb) / self.damping)
+        break
+      dtorn = min(slip, rs.stroke - self.torn) if slip > 0.0 else 0.0
+      self.torn += dtorn
+      self.rip_energy += rs.force * dtorn
+      if self.torn >= rs.stroke - 1e-12:
+        self.torn = rs.stroke
+        events.append({"name": "ripstitch_end", "t_s": t, "torn_m": self.torn})
       self._set_cap()
+      if dtorn == 0.0:
+        break
     return events
 
 

@@ -122,15 +122,18 @@ class ForceModel:
     self.riser = riser
     #: events raised by the riser's attenuators at the last step start (break_tie, ripstitch_*)
     self.riser_events: list = []
+    self.l0_before_update = riser.unstretched
     #: RK4 stage weights: forces are integrated into energies with the integrator's own rule
     self._weights = (1 / 6, 1 / 3, 1 / 3, 1 / 6) if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 \
         else (1.0,)
     self._stage = 0
     #: cumulative work integrals from t = 0 (J), as of the start of the current step:
     #: drag (energy taken by aerodynamic forces, both bodies), riser (taken by the riser,
-    #: the integral of T dL/dt), riser_damping (its damping part), apparent_mass_flux (the
+    #: the integral of T dL/dt), riser_damping (its damping part, at the spring's own rate),
+    #: ripstitch (T times the tearing rate of a viscous ripstitch), apparent_mass_flux (the
     #: non-conservative part of the apparent-mass power, see runner/energy.py)
-    self.work = {"drag": 0.0, "riser": 0.0, "riser_damping": 0.0, "apparent_mass_flux": 0.0}
+    self.work = {"drag": 0.0, "riser": 0.0, "riser_damping": 0.0, "ripstitch": 0.0,
+                 "apparent_mass_flux": 0.0}
     self._work_step = dict(self.work)
     self.atm = atmosphere
     self.canopy = canopy
@@ -262,8 +265,9 @@ class ForceModel:
     rate = float(d.ten_velocity[tid])
     rs = self.riser
     if first:
+      self.l0_before_update = rs.unstretched
       self.riser_events = rs.update(length, rate, t)
-    tension, elastic, damp = rs.tension(length, rate)
+    tension, elastic, damp, slide = rs.tension(length, rate, t)
     if tension != 0.0:
       riser_law.apply_tendon_force(m, d, tid, tension)
 
@@ -276,7 +280,8 @@ class ForceModel:
     ws = self._work_step
     ws["drag"] += stage_w * p_drag
     ws["riser"] += stage_w * tension * rate
-    ws["riser_damping"] += stage_w * damp * rate
+    ws["riser_damping"] += stage_w * damp * (rate - slide)
+    ws["ripstitch"] += stage_w * tension * slide
     if self.injector is not None:
       ws["apparent_mass_flux"] += stage_w * am.power_flux((u1, vv1, ww1), w1, masses, am_f, am_m)
 
@@ -286,8 +291,10 @@ class ForceModel:
       self.snap.update({
           "t": t, "length": length, "rate": rate, "tension": tension, "elastic": elastic,
           "damping": damp, "mortar_force": fm, "unstretched": rs.unstretched, "torn": rs.torn,
+          "unstretched_before_update": self.l0_before_update,
           "ties_broken": rs.broken, "riser_stored": rs.stored_energy(length),
-          "tie_energy": rs.tie_energy, "rip_energy": rs.rip_energy, "work": dict(self.work),
+          "tie_energy": rs.tie_energy, "tie_energy_slip": rs.tie_energy_slip,
+          "rip_energy": rs.rip_energy, "work": dict(self.work),
           "riser_events": self.riser_events,
           "spv": {"rho": rho3, "mach": mach3, "q": q3, "alpha": alpha3, "speed": speed3,
                   "C_T": ct3, "C_N": cn3, "x_cp": xcp, "force_world": fw3, "moment_body": mb3},

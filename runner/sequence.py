@@ -92,6 +92,7 @@ class Sequence:
   _rip_done: bool = False
   #: the first step-start states after line stretch and after disreef (energy, Pflanz)
   at_line_stretch: dict | None = None
+  at_reefed_open: dict | None = None
   at_disreef: dict | None = None
   #: the fillings started, by stage ("reefed", "full")
   fillings: dict = field(default_factory=dict)
@@ -144,7 +145,8 @@ class Sequence:
       self.canopy.aero_on = True
       self.phase = "bag"
       new.append(self.event("mortar_exit", t_next))
-    l0 = snap["unstretched"]
+    # taut as the step began: before the attenuators released any length at that state
+    l0 = snap["unstretched_before_update"]
     if self.phase == "bag" and snap["length"] > l0:
       if prev is not None and prev["length"] < snap["length"]:
         f = (l0 - prev["length"]) / (snap["length"] - prev["length"])
@@ -160,7 +162,7 @@ class Sequence:
       self.fillings[to] = fl
       self.at_line_stretch = snap
       self.phase = "reefed_inflation"
-      self._snatch = "ties" if self.ties else "rising"
+      self._snatch = "ties" if snap["ties_broken"] < self.ties else "rising"
       new.append(self.event("line_stretch", t_ls, parachute_airspeed_m_s=v,
                             filling_time_s=fl.t_f if fl else None,
                             unstretched_length_m=l0))
@@ -172,7 +174,7 @@ class Sequence:
         pk.offer(ev["tension_N"], ev["t_s"])
         self.peaks[f"break_tie_{ev['index']}"] = pk
         self._tie_peak = Peak()
-        if ev["index"] == self.ties and self._snatch == "ties":
+        if ev["index"] == self.ties and self._snatch in ("ties", "rising"):
           self._snatch = "rising"
       elif ev["name"] == "ripstitch_start":
         self.peaks.setdefault("ripstitch", Peak()).offer(ev["tension_N"], ev["t_s"])
@@ -185,6 +187,7 @@ class Sequence:
       self.phase = "full_inflation"
     if self.phase == "reefed_inflation" and (t_open := self._opened(t_next)) is not None:
       self.phase = "reefed"
+      self.at_reefed_open = snap
       if not self.fixed:
         new.append(self.event("reefed_open", t_open))
     if self.phase in ("reefed_inflation", "reefed") and t_next >= self.disreef - 1e-9:

@@ -93,6 +93,7 @@ class Simulation:
     self.chute_geom = ParachuteGeometry(p.mass, p.inertia, p.nominal_diameter,
                                         p.confluence_distance, p.aero_reference, r_full)
     self.riser = _riser(c)
+    self.riser.step = c.run.timestep
     gravity = 9.80665 if c.switches.gravity else 0.0  # standard gravity, CGPM 1901
     # The tendon carries the riser's path only: its force comes from the callback (aero/riser.py)
     self.xml = build_mjcf(self.spv_geom, self.chute_geom,

@@ -11,11 +11,16 @@ Keys (SI units, named in each key):
   pflanz {reefed_inflation | full_inflation: {A, X1, C_x, j, q0_Pa, cds_m2, v0_m_s, t_f_s, mass_kg,
           predicted_N, simulated_N}},
   energy_J (runner/energy.py: kinetic_at_line_stretch, break_ties, ripstitch, riser_damping,
-          drag, and the other terms of the budget and its residual),
+          drag, and the other terms of the budget and its residual, from line stretch to the
+          end; energy_J.deployment: the same from line stretch to the reefed opening, where
+          the attenuators are a visible part of it),
   steps, wall_s, sim_s_per_wall_s, versions.
 `pflanz` is Knacke's estimate for each filling (aero/opening.py), with m the whole system's
 mass, v0 the speed of its centre of mass and rho the air density at the parachute at the start
-of filling, t_f the filling time and CdS_0 the stage's steady drag area; `simulated_N` is the peak riser tension of
+of filling, t_f the simulated filling time (which Knacke's n D0 / v computes from the canopy's
+own airspeed before the snatch, `v0_canopy_m_s`, so v0 t_f is not n D0 when the two bodies
+close fast) and CdS_0 the stage's steady drag area. For full inflation the canopy starts from
+the reefed drag area, not from zero as Pflanz assumes, so the estimate is conservative there; `simulated_N` is the peak riser tension of
 that phase, which is less than the canopy force by the parachute's own inertia.
 `final.terminal_speed_m_s` is the analytic equilibrium speed sqrt(2 m g / (rho CdS_total)) of the
 whole system at the final altitude, with CdS_total the drogue's current drag area plus the SPV's
@@ -67,7 +72,10 @@ def build_summary(sim, *, steps: int, wall_s: float, status: str) -> dict:
   sim_t = d.time
   energy = {}
   if seq.at_line_stretch is not None and snap:
-    energy = budget(sim.case, -sim.m.opt.gravity[2], seq.at_line_stretch, snap)
+    g = -sim.m.opt.gravity[2]
+    energy = budget(sim.case, g, seq.at_line_stretch, snap)
+    if seq.at_reefed_open is not None:
+      energy["deployment"] = budget(sim.case, g, seq.at_line_stretch, seq.at_reefed_open)
   tn, t_pk, u = seq.attach_peak
   loads = {
       "mortar_reaction_peak_N": sim.mortar.step_force(sim.m.opt.timestep),
@@ -117,7 +125,8 @@ def pflanz(sim, peaks: dict) -> dict:
     x1 = force_reduction_factor(a, st.growth_exponent)
     q0 = 0.5 * rho * v0 * v0
     out[phase] = {"A": a, "X1": x1, "C_x": st.overshoot, "j": st.growth_exponent, "q0_Pa": q0,
-                  "cds_m2": cds, "v0_m_s": v0, "t_f_s": fl.t_f, "mass_kg": mass,
+                  "cds_m2": cds, "v0_m_s": v0, "v0_canopy_m_s": fl.speed, "t_f_s": fl.t_f,
+                  "mass_kg": mass,
                   "predicted_N": opening_force(x1, st.overshoot, q0, cds),
                   "simulated_N": peaks.get(phase, {}).get("riser_tension_N")}
   return out

@@ -141,6 +141,53 @@ released_length = { unit = "m", values = [0.2, 0.3, 0.4] }
   assert abs(e["residual"]) < 0.01 * e["kinetic_lost"]
 
 
+def test_budget_closes_with_damping_ties_and_ripstitch_together(tmp_path):
+  _, s = _run(tmp_path, """
+[riser]
+damping_ratio = 0.1
+[riser.break_ties]
+enabled = true
+strength = { unit = "N", values = [300, 500, 700] }
+released_length = { unit = "m", values = [0.2, 0.3, 0.4] }
+[riser.ripstitch]
+enabled = true
+tear_force = "8 kN"
+stroke = "2 m"
+""", end="0.6 s", dt="0.5 ms")
+  e = s["energy_J"]
+  assert e["riser_damping"] > 0.01 * e["kinetic_lost"] and e["ripstitch"] > 0.3 * e["kinetic_lost"]
+  assert abs(e["residual"]) < 1e-3 * e["kinetic_lost"]
+  assert abs(e["riser_work_residual"]) < 1e-3 * e["riser_work"]
+  names = [ev["name"] for ev in s["events"]]
+  assert names.count("break_tie") == 3 and "ripstitch_start" in names
+
+
+def test_a_tearing_ripstitch_carries_its_force_through_the_spring_not_the_damper(tmp_path):
+  # the slider is in series with the spring and damper: while it tears, the spring relaxes to
+  # the tear force in c / K (1.3 ms here) and the damper's share decays, so the energy goes to
+  # the tear; before the tear and in the rebound the damper dissipates as a damper should.
+  f_rs = 8000.0
+  sim, s = _run(tmp_path, """
+[riser]
+damping_ratio = 0.05
+[riser.ripstitch]
+enabled = true
+tear_force = "8 kN"
+stroke = "2 m"
+""", end="0.55 s", dt="0.5 ms")
+  assert sim.riser.viscous_tear
+  rows = _rows(tmp_path, "/riser")
+  torn = np.array([r["ripstitch_torn_m"] for r in rows])
+  tearing = [r for r, a, b in zip(rows[1:], torn[:-1], torn[1:]) if b > a]
+  assert len(tearing) > 10
+  assert max(r["tension_N"] for r in rows) <= f_rs * (1 + 1e-9)
+  assert np.mean([r["damping_N"] for r in tearing]) < 0.1 * f_rs
+  assert np.mean([r["tension_N"] for r in tearing]) == pytest.approx(f_rs, rel=0.01)
+  e = s["energy_J"]
+  assert e["ripstitch"] == pytest.approx(f_rs * sim.riser.torn, rel=0.01)
+  assert abs(e["residual"]) < 1e-3 * e["kinetic_lost"]
+
+
 def _pflanz_case(tmp_path, a_target: float, j: int, inflation: str = "time"):
   """A near-rigid two-body deceleration that isolates Pflanz's problem (physics-data.md §4.3)."""
   nom = load_case(NOMINAL)
@@ -260,10 +307,21 @@ def test_nominal_reports_loads_and_closes_its_energy_budget(nominal_run):
   e = s["energy_J"]
   for k in ("kinetic_at_line_stretch", "break_ties", "ripstitch", "riser_damping", "drag"):
     assert math.isfinite(e[k]) and e[k] >= 0.0
-  assert abs(e["residual"]) < 0.01 * e["kinetic_lost"]
-  assert e["ripstitch"] == pytest.approx(4000 * 4.4482216152605 * 3 * 0.3048, rel=1e-9)
-  # each tie holds at least the strain energy F^2 L_ref / (2 EA), L_ref >= L0 - 10 ft
-  assert e["break_ties"] > 10 * 0.5 * (200 * 4.4482216152605) ** 2 * (L0 - 3.048) / 250e3
+  assert abs(e["residual"]) < 1e-4 * e["kinetic_lost"]
+  assert abs(e["riser_work_residual"]) < 1e-3 * e["riser_work"]
+  # the deployment alone (line stretch to the reefed opening): the attenuators are a visible
+  # part of the kinetic energy lost there, and the budget still closes
+  dep = e["deployment"]
+  assert dep["ripstitch"] > 0.03 * dep["kinetic_lost"]
+  assert abs(dep["residual"]) < 1e-3 * dep["kinetic_lost"]
+  # viscous ripstitch: the integral of T s, within the in-step dips below F of its full stroke
+  assert e["ripstitch"] == pytest.approx(4000 * 4.4482216152605 * 3 * 0.3048, rel=1e-3)
+  # with 5 % damping the riser's viscous force as it comes taut (c dv ~ 2.4 kN) exceeds each
+  # tie's 890 N at once: the ties break on the tension, holding little strain energy
+  ties = [ev for ev in s["events"] if ev["name"] == "break_tie"]
+  assert [ev["tension_N"] for ev in ties] == pytest.approx([200 * 4.4482216152605] * 10)
+  held = 10 * 0.5 * (200 * 4.4482216152605) ** 2 * L0 / 250e3
+  assert 0.0 <= e["break_ties"] < held
   for phase in ("reefed_inflation", "full_inflation"):
     pf = s["pflanz"][phase]
     assert set(pf) >= {"A", "X1", "predicted_N", "simulated_N"}

@@ -34,8 +34,8 @@ def _linear(ea=2e4 * 5.0, length=5.0, c=0.0, **kw):
 
 def test_tension_law():
   r = _linear(c=200.0)                            # K = EA / L0 = 2e4 N/m
-  assert r.tension(4.0, +1.0) == (0.0, 0.0, 0.0)
-  assert r.tension(4.0, -1.0) == (0.0, 0.0, 0.0)
+  assert r.tension(4.0, +1.0) == (0.0, 0.0, 0.0, 0.0)
+  assert r.tension(4.0, -1.0) == (0.0, 0.0, 0.0, 0.0)
   assert r.tension(5.001, +1.0)[0] == pytest.approx(220.0)
   assert r.tension(5.001, -1.0)[0] == 0.0          # not -180: no compression
   assert r.tension(5.1, -1.0)[0] == pytest.approx(1800.0)
@@ -58,7 +58,7 @@ def test_hysteresis_loop_dissipates_h_times_the_stored_energy():
   r = _linear(hysteresis=h, hysteresis_rate=1e-3)  # eps_dot_0 small: fully loading/unloading
   assert r.tension(5.1, 1.0)[0] == pytest.approx(2000.0, rel=1e-6)
   assert r.tension(5.1, -1.0)[0] == pytest.approx(1400.0, rel=1e-6)
-  assert r.tension(5.1, 0.0)[0] == pytest.approx(1700.0)
+  assert r.tension(5.1, 0.0)[0] == pytest.approx(2000.0)       # at rest: the backbone
   # a stretch to 0.1 m and back, at 1 m/s: loses h * K x^2 / 2
   n = 20000
   xs = np.linspace(0.0, 0.1, n + 1)
@@ -99,6 +99,34 @@ def test_ripstitch_tears_at_its_force_over_its_stroke():
   assert [e["name"] for e in ev] == ["ripstitch_end"]
   assert r.torn == pytest.approx(0.2) and r.rip_energy == pytest.approx(200.0)
   assert r.tension(10.5, 0.0)[0] == pytest.approx(1e5 * 0.3 / 10.0)        # elastic again
+
+
+def test_break_tie_breaks_on_the_tension_with_damping():
+  r = _linear(ea=1e4, c=100.0, ties=[law.BreakTie(100.0, 0.5)])
+  # elastic 1e4 * 0.02 / 4.5 = 44.4 N, damping 100 N: the tension reaches the strength
+  assert r.tension(4.52, 1.0)[0] == pytest.approx(100.0)
+  ev = r.update(4.52, 1.0, 1.0)
+  assert [e["index"] for e in ev] == [1]
+  assert ev[0]["energy_J"] == pytest.approx(0.5 * 1e4 / 4.5 * 0.02 ** 2)   # what it held
+
+
+def test_viscous_ripstitch_tears_at_the_rate_that_holds_its_force():
+  ea, length, c, f = 1e5, 10.0, 2000.0, 1000.0        # K = 1e4 N/m: K h / c = 0.005
+  r = _linear(ea=ea, length=length, c=c, ripstitch=law.Ripstitch(f, 0.2), step=1e-3)
+  assert r.viscous_tear
+  # at 5 cm the spring holds 500 N, the damper would add 2000 N at 1 m/s: the slider takes
+  # s = 1 - (1000 - 500) / 2000 = 0.75 m/s, and the tension is the tear force
+  ev = r.update(10.05, 1.0, 0.0)
+  assert [e["name"] for e in ev] == ["ripstitch_start"]
+  assert r.slide_rate == pytest.approx(0.75)
+  t, te, td, sr = r.tension(10.05, 1.0, 0.0)
+  assert (t, te, sr) == (pytest.approx(f), pytest.approx(500.0), pytest.approx(0.75))
+  # half a step on, the slider has torn 0.375 mm; the spring's own rate is 0.25 m/s
+  t, te, td, sr = r.tension(10.05 + 0.5e-3, 1.0, 0.5e-3)
+  x = 0.05 + 0.5e-3 * 0.25
+  assert te == pytest.approx(1e4 * x) and t == pytest.approx(min(f, 1e4 * x + c * 0.25))
+  r.update(10.051, 1.0, 1e-3)
+  assert r.torn == pytest.approx(0.75e-3)
 
 
 def test_damping_coefficient_is_a_fraction_of_critical():

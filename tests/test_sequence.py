@@ -36,7 +36,17 @@ apparent_mass = false
 aft_cover_release = false
 [run]
 end_time = "0.05 s"
+log_rate = "1000 Hz"
 """)
+  # momentum is conserved at every step through the stroke, not only at its end
+  spv, pack = _rows(tmp_path, "/spv/state"), _rows(tmp_path, "/parachute/state")
+  p0 = None
+  for a, b in zip(spv, pack):
+    p = (sim.case.spv.mass * np.array(a["velocity_m_s"])
+         + sim.case.parachute.mass * np.array(b["velocity_m_s"]))
+    p0 = p if p0 is None else p0
+    assert np.linalg.norm(p - p0) < 1e-9 * np.linalg.norm(p0)
+  assert len(spv) >= 20  # 20 samples inside the 20 ms stroke
   v = sim.d.qvel
   m_spv, m_pack = sim.case.spv.mass, sim.case.parachute.mass
   v0 = sim.case.initial.speed * np.array([np.cos(sim.case.initial.flight_path_angle), 0,
@@ -48,7 +58,10 @@ end_time = "0.05 s"
   assert np.linalg.norm(dp_spv + dp_pack) < 1e-9 * j          # momentum conserved
   rel = v[6:9] - v[0:3]                                       # pack leaves at the muzzle speed
   assert np.linalg.norm(rel) == pytest.approx(sim.case.mortar.muzzle_velocity, rel=1e-9)
+  # v_eject read as the muzzle velocity relative to the tube: J = mu v, within 1 % of m_pack v
+  # for this 100:1 mass ratio; read as the pack's inertial velocity change, J = m_pack dv exactly
   assert j == pytest.approx(m_pack * sim.case.mortar.muzzle_velocity, rel=0.01)
+  assert np.linalg.norm(dp_pack) == pytest.approx(j, rel=1e-9)
 
 
 def test_disreef_before_line_stretch_fills_straight_to_full(tmp_path):
