@@ -23,15 +23,16 @@ other along the path.
 The attenuators act on the riser tension, elastic plus damping, and are advanced between steps
 (`Riser.update`, with the true state at the start of each step):
   - a break-tie breaks once the tension reaches its strength: it releases its stowed length
-    (L_ref and L0 grow by it) and absorbs the elastic energy the riser held then (a massless
-    riser cannot give it back), plus the strength times any stretch beyond x_c = T_b^-1(cap)
-    reached within the step (a time-step artefact, first order in dt);
+    (L_ref and L0 grow by it) and absorbs the elastic energy the riser held (a massless riser
+    cannot give it back). Inside a step, a stage at which the tension would reach the strength
+    sees the tie already failed (no tension), so the break is not delayed to the step's end;
   - a ripstitch tears once the tension reaches its force F. With damping it is a slider in
     series with the spring and damper: over each step it tears at the rate s that holds
     T_b + c (dL/dt - s) = F, so the damper sees the spring's rate, not the path's, and the
-    energy it absorbs is the integral of T s. Without damping, or when the damper would relax
-    the spring faster than one step (K_t h / c > 1), it is rigid-plastic: it tears by the slip
-    beyond x_c at each step and absorbs F times the torn length.
+    energy it absorbs is the integral of T s; s is set each step from the exact relaxation of
+    the spring toward x_c (time constant c / K_t), so the update is stable for any step. Without
+    damping it is rigid-plastic: it tears by the slip beyond x_c at each step and absorbs F
+    times the torn length.
 Inside a step the tension never exceeds the cap, so each tie breaks at its strength and a
 tearing ripstitch holds its tear force, whatever the time step.
 
@@ -150,8 +151,7 @@ class Riser:
     step: the integrator's time step (s), which decides how the ripstitch is integrated.
   State (SI): broken (ties broken so far), torn (m) and slide_rate (m/s, the ripstitch's
   tearing rate over the current step), as of time t_state (s); energies absorbed so far (J):
-  tie_energy (of which tie_energy_slip is the within-step stretch beyond x_c, a time-step
-  artefact), and rip_energy for the rigid-plastic ripstitch (a viscous one's energy is the
+  tie_energy, and rip_energy for the rigid-plastic ripstitch (a viscous one's energy is the
   integral of T slide_rate, which the caller accumulates).
   """
 
@@ -168,7 +168,6 @@ class Riser:
   slide_rate: float = 0.0
   t_state: float = 0.0
   tie_energy: float = 0.0
-  tie_energy_slip: float = 0.0
   rip_energy: float = 0.0
 
   def __post_init__(self):
@@ -177,6 +176,7 @@ class Riser:
       raise ValueError("break-tie loops must be shorter in total than the riser")
     self._stowed = stowed
     self._rip_started = False
+    self._held = 0.0
     self._set_cap()
 
   # --- state ----------------------------------------------------------------------------
@@ -205,18 +205,16 @@ class Riser:
     self.viscous_tear = self.cap_source == "ripstitch" and self._viscous_ok()
 
   def _viscous_ok(self) -> bool:
-    """True if the ripstitch is integrated as a slider in series with the spring and damper:
-    the damper must not relax the spring faster than a step (K_t h / c <= 1, K_t the tangent
-    stiffness at the tear force); otherwise the slider is rigid-plastic, positioned between
-    steps, which is exact in the limit of no damping."""
-    c = self.damping
-    if c <= 0.0:
-      return False
+    """True if the ripstitch is a slider in series with the spring and damper (any damping);
+    without damping it is rigid-plastic, positioned between steps."""
+    return self.damping > 0.0
+
+  def _tangent_stiffness(self, tension: float) -> float:
+    """dT_b/dx (N/m) at the stretch where T_b = tension."""
     b = self.backbone
-    e = b.strain_at(self.ripstitch.force)
+    e = b.strain_at(tension)
     de = 1e-9 * max(1.0, e)
-    k_t = (b.tension(e + de) - b.tension(e)) / de / self.loaded_length
-    return k_t * self.step / c <= 1.0
+    return (b.tension(e + de) - b.tension(e)) / de / self.loaded_length
 
   @property
   def stiffness(self) -> float:
@@ -262,6 +260,8 @@ class Riser:
       return 0.0, 0.0, 0.0, 0.0
     tb, tt = self._uncapped(x, rate - sr)
     cap = self.cap
+    if tt >= cap and self.cap_source == "break_tie":
+      return 0.0, 0.0, 0.0, 0.0   # the tie fails here; update() books it at the step's end
     te = tb if self.viscous_tear else min(tb, cap)
     if tt > cap:
       tt = cap
@@ -279,14 +279,20 @@ class Riser:
     return lref * self.backbone.energy(eps)
 
   # --- attenuators (called with the true state at the start of each step) -----------------
-  def update(self, length: float, rate: float, t: float) -> list[dict]:
+  def update(self, length: float, rate: float, t: float,
+             spring_work: float | None = None) -> list[dict]:
     """Advances the attenuators to the true state at the start of a step: path length
     `length` (m), rate `rate` (m/s), time t (s).
 
     A tie breaks once the riser tension (elastic plus damping) reaches its strength. The
     ripstitch tears once the tension reaches its force: rigid-plastic, by the slip beyond
     x_c = T_b^-1(F); or, with damping, as a slider in series with the spring and damper, at
-    the rate that holds the tension at F over the step (slide_rate).
+    the rate (slide_rate, held over the step) that relaxes the spring toward x_c.
+
+    `spring_work` (J) is the work done on the spring (T_e times its own rate) over the step just
+    taken, as the integrator saw it: a tie that breaks is booked what the spring held at the
+    last update plus that, so the energy it takes is the energy that went in. Without it, the
+    strain energy at the strength, E(x_c), is booked.
 
     Returns:
       Events as dicts: {"name": "break_tie", "index", "strength_N", "tension_N" (the tension
@@ -294,6 +300,7 @@ class Riser:
       "torn_m"}; each with "t_s".
     """
     events = []
+    held = self._held + spring_work if spring_work is not None else None
     rs = self.ripstitch
     self._set_cap()  # damping and step may have been set after construction
     if self.slide_rate > 0.0:
@@ -318,10 +325,9 @@ class Riser:
         break
       if self.cap_source == "break_tie":
         tie = self.ties[self.broken]
-        e_held = lref * self.backbone.energy(min(x, xc) / lref)
-        e = e_held + self.cap * max(0.0, slip)
+        e = lref * self.backbone.energy(min(x, xc) / lref) if held is None else max(0.0, held)
+        held = 0.0
         self.tie_energy += e
-        self.tie_energy_slip += e - e_held
         self.broken += 1
         self._stowed -= tie.length
         events.append({"name": "break_tie", "t_s": t, "index": self.broken,
@@ -334,8 +340,14 @@ class Riser:
         events.append({"name": "ripstitch_start", "t_s": t, "torn_m": self.torn,
                        "tension_N": min(tt, self.cap)})
       if self.viscous_tear:
-        # T_b + c (rate - s) = F, s >= 0: the slider takes what the damper would exceed
-        self.slide_rate = max(0.0, rate - (self.cap - tb) / self.damping)
+        # While it slides, T = F = T_b(x) + c dx/dt: the spring relaxes to x_c with
+        # tau = c / K_t. The slide rate, held over the step, is the one that lands the spring
+        # where that relaxation puts it after one step (exact for a linear spring and a steady
+        # dL/dt, stable for any step; tau -> 0 is the rigid-plastic slip).
+        tau = self.damping / self._tangent_stiffness(self.cap)
+        h = self.step
+        relax = -math.expm1(-h / tau)
+        self.slide_rate = max(0.0, rate + (x - xc) * relax / h)
         break
       dtorn = min(slip, rs.stroke - self.torn) if slip > 0.0 else 0.0
       self.torn += dtorn
@@ -346,6 +358,7 @@ class Riser:
       self._set_cap()
       if dtorn == 0.0:
         break
+    self._held = self.stored_energy(length)
     return events
 
 

@@ -277,9 +277,16 @@ def _riser_checks(c, problems: list, where) -> None:
   r = c.riser
   lc = r.load_curve
   if (r.axial_stiffness is None) == (lc is None):
-    problems.append((where("riser.axial_stiffness"), "riser.axial_stiffness",
+    if lc is None:
+      where_set = "neither is set"
+    else:
+      where_set = (f"axial_stiffness is set in {where('riser.axial_stiffness')}, load_curve in "
+                   f"{where('riser.load_curve.strain')}; set axial_stiffness = false to use the "
+                   "curve")
+    problems.append((where("riser.load_curve.strain" if lc is not None else "riser"),
+                     "riser.axial_stiffness",
                      "give exactly one of riser.axial_stiffness (linear EA) and the table "
-                     "riser.load_curve"))
+                     f"riser.load_curve ({where_set})"))
   if lc is not None:
     if lc.strain.size != lc.load.size or lc.strain.size < 2:
       problems.append((where("riser.load_curve.load"), "riser.load_curve.load",

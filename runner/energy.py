@@ -14,9 +14,7 @@ The budget closes when
                            + ripstitch + break_ties,
 and `residual_J` is the difference: a measure of the integration error, not a fitted term.
 The window starts at the first step start after line stretch (within one step of it).
-`break_ties_step_artefact` is the part of `break_ties` that is the stretch beyond a tie's
-strength reached within the step it broke in (first order in dt; the rest is the strain energy
-the riser held); `ripstitch` is F x torn length for a rigid-plastic ripstitch, the integral of
+`break_ties` is the strain energy the riser held as each tie broke; `ripstitch` is F x torn length for a rigid-plastic ripstitch, the integral of
 T x tearing rate for a viscous one.
 """
 
@@ -54,7 +52,6 @@ def budget(case, g: float, start: dict, end: dict) -> dict:
   riser_work = w1["riser"] - w0["riser"]
   rip = (end["rip_energy"] - start["rip_energy"]) + (w1["ripstitch"] - w0["ripstitch"])
   ties = end["tie_energy"] - start["tie_energy"]
-  ties_slip = end["tie_energy_slip"] - start["tie_energy_slip"]
   stored = end["riser_stored"] - start["riser_stored"]
   lost = k0 - k1
   residual = lost + gravity - (drag + apparent + stored + damping + rip + ties)
@@ -70,7 +67,6 @@ def budget(case, g: float, start: dict, end: dict) -> dict:
       "riser_damping": damping,
       "ripstitch": rip,
       "break_ties": ties,
-      "break_ties_step_artefact": ties_slip,
       "riser_work": riser_work,
       "riser_work_residual": riser_work - (stored + damping + rip + ties),
       "residual": residual,

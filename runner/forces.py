@@ -123,6 +123,7 @@ class ForceModel:
     #: events raised by the riser's attenuators at the last step start (break_tie, ripstitch_*)
     self.riser_events: list = []
     self.l0_before_update = riser.unstretched
+    self._spring_work = 0.0  # work on the riser's spring over the current step (J)
     #: RK4 stage weights: forces are integrated into energies with the integrator's own rule
     self._weights = (1 / 6, 1 / 3, 1 / 3, 1 / 6) if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 \
         else (1.0,)
@@ -266,7 +267,8 @@ class ForceModel:
     rs = self.riser
     if first:
       self.l0_before_update = rs.unstretched
-      self.riser_events = rs.update(length, rate, t)
+      self.riser_events = rs.update(length, rate, t, self._spring_work)
+      self._spring_work = 0.0
     tension, elastic, damp, slide = rs.tension(length, rate, t)
     if tension != 0.0:
       riser_law.apply_tendon_force(m, d, tid, tension)
@@ -281,6 +283,7 @@ class ForceModel:
     ws["drag"] += stage_w * p_drag
     ws["riser"] += stage_w * tension * rate
     ws["riser_damping"] += stage_w * damp * (rate - slide)
+    self._spring_work += stage_w * elastic * (rate - slide)
     ws["ripstitch"] += stage_w * tension * slide
     if self.injector is not None:
       ws["apparent_mass_flux"] += stage_w * am.power_flux((u1, vv1, ww1), w1, masses, am_f, am_m)
@@ -293,7 +296,7 @@ class ForceModel:
           "damping": damp, "mortar_force": fm, "unstretched": rs.unstretched, "torn": rs.torn,
           "unstretched_before_update": self.l0_before_update,
           "ties_broken": rs.broken, "riser_stored": rs.stored_energy(length),
-          "tie_energy": rs.tie_energy, "tie_energy_slip": rs.tie_energy_slip,
+          "tie_energy": rs.tie_energy,
           "rip_energy": rs.rip_energy, "work": dict(self.work),
           "riser_events": self.riser_events,
           "spv": {"rho": rho3, "mach": mach3, "q": q3, "alpha": alpha3, "speed": speed3,

@@ -25,9 +25,9 @@ with no filling (for verification).
 
 Peak riser tensions, per phase window:
   break_tie_K       the largest tension while tie K (1, 2, ...) held, at its break;
-  snatch            the first local maximum of tension once every tie has broken (from line
-                    stretch when there are none); its window closes at the local minimum that
-                    follows (or when the riser goes slack);
+  snatch            the largest tension from the last tie's break (from line stretch when
+                    there are none) to the first local minimum below SNATCH_DIP = 90 % of it,
+                    or until the riser goes slack; a shallower dip does not end the snatch;
   ripstitch         the largest tension while the ripstitch tears;
   reefed_inflation  the maximum after the snatch window and before disreef;
   full_inflation    the maximum from disreef to the end.
@@ -39,6 +39,9 @@ from dataclasses import dataclass, field
 
 from aero.inflation import Filling, filling_time, peak_weight
 from runner.forces import CanopyState
+
+#: a local minimum of tension below this fraction of the snatch peak ends the snatch window
+SNATCH_DIP = 0.9
 
 
 @dataclass
@@ -235,8 +238,11 @@ class Sequence:
         return
       self._snatch = "falling"
     if self._snatch == "falling":
-      if tension > last or tension == 0.0:
+      if tension == 0.0 or (tension > last and last < SNATCH_DIP * self.peaks["snatch"].tension):
         self._snatch = "closed"
+      elif tension > last:   # a shallow dip (a tie, the ripstitch starting): still the snatch
+        self._snatch = "rising"
+        return
       else:
         return
     if self.phase in ("reefed_inflation", "reefed"):

@@ -19,9 +19,11 @@ Keys (SI units, named in each key):
 mass, v0 the speed of its centre of mass and rho the air density at the parachute at the start
 of filling, t_f the simulated filling time (which Knacke's n D0 / v computes from the canopy's
 own airspeed before the snatch, `v0_canopy_m_s`, so v0 t_f is not n D0 when the two bodies
-close fast) and CdS_0 the stage's steady drag area. For full inflation the canopy starts from
-the reefed drag area, not from zero as Pflanz assumes, so the estimate is conservative there; `simulated_N` is the peak riser tension of
-that phase, which is less than the canopy force by the parachute's own inertia.
+close fast) and CdS_0 the stage's steady drag area; `simulated_N` is the largest riser
+tension of the filling's phase (for the reefed filling, from line stretch: snatch included,
+as a slow snatch cannot be told apart from the opening), which is less than the canopy force
+by the parachute's own inertia. For full inflation the canopy starts from the reefed drag area,
+not from zero as Pflanz assumes, so the estimate is conservative there.
 `final.terminal_speed_m_s` is the analytic equilibrium speed sqrt(2 m g / (rho CdS_total)) of the
 whole system at the final altitude, with CdS_total the drogue's current drag area plus the SPV's
 C_T3(0, Mach) S3 (Knacke, printed page 5-128).
@@ -128,8 +130,17 @@ def pflanz(sim, peaks: dict) -> dict:
                   "cds_m2": cds, "v0_m_s": v0, "v0_canopy_m_s": fl.speed, "t_f_s": fl.t_f,
                   "mass_kg": mass,
                   "predicted_N": opening_force(x1, st.overshoot, q0, cds),
-                  "simulated_N": peaks.get(phase, {}).get("riser_tension_N")}
+                  "simulated_N": _opening_peak(peaks, phase)}
   return out
+
+
+def _opening_peak(peaks: dict, phase: str) -> float | None:
+  """The simulated opening load of a filling: the largest riser tension of its phase, and for
+  the first filling also of the snatch (and ripstitch) before it, which are part of the opening
+  and which a slow snatch may not separate from it."""
+  names = [phase] + (["snatch", "ripstitch"] if phase == "reefed_inflation" else [])
+  vals = [peaks[n]["riser_tension_N"] for n in names if n in peaks]
+  return max(vals) if vals else None
 
 
 def format_summary(s: dict) -> str:

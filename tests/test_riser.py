@@ -76,14 +76,16 @@ def test_break_ties_break_in_order_at_their_strength_and_release_their_length():
   assert r.stiffness == pytest.approx(1e4 / 4.2)
   assert r.tension(4.23, 0.0)[0] == pytest.approx(1e4 * 0.03 / 4.2)
   assert r.update(4.23, 0.0, 1.0) == []
-  assert r.tension(4.25, 0.0)[0] == pytest.approx(100.0)   # capped at the first tie
+  assert r.tension(4.2419, 0.0)[0] == pytest.approx(99.76, abs=0.01)   # just below 100 N
+  assert r.tension(4.25, 0.0)[0] == 0.0     # past the first tie's strength: it has failed
   ev = r.update(4.25, 0.0, 2.0)
   assert [e["index"] for e in ev] == [1]
   xc = 100.0 / 1e4 * 4.2
-  assert ev[0]["energy_J"] == pytest.approx(0.5 * 100.0 * xc + 100.0 * (0.05 - xc))
+  assert ev[0]["energy_J"] == pytest.approx(0.5 * 100.0 * xc)   # what the riser held at 100 N
   assert ev[0]["tension_N"] == pytest.approx(100.0)
   assert r.unstretched == pytest.approx(4.7) and r.tension(4.25, 0.0)[0] == 0.0
-  assert r.tension(4.8, 0.0)[0] == pytest.approx(200.0)    # next: the second tie's strength
+  assert r.tension(4.75, 0.0)[0] == pytest.approx(1e4 * 0.05 / 4.7)    # below the second tie
+  assert r.tension(4.8, 0.0)[0] == 0.0
   ev = r.update(4.8, 0.0, 3.0)
   assert [e["index"] for e in ev] == [2] and r.unstretched == pytest.approx(5.0)
   assert r.cap == math.inf
@@ -104,7 +106,8 @@ def test_ripstitch_tears_at_its_force_over_its_stroke():
 def test_break_tie_breaks_on_the_tension_with_damping():
   r = _linear(ea=1e4, c=100.0, ties=[law.BreakTie(100.0, 0.5)])
   # elastic 1e4 * 0.02 / 4.5 = 44.4 N, damping 100 N: the tension reaches the strength
-  assert r.tension(4.52, 1.0)[0] == pytest.approx(100.0)
+  assert r.tension(4.52, 0.5)[0] == pytest.approx(44.44 + 50.0, abs=0.01)
+  assert r.tension(4.52, 1.0)[0] == 0.0
   ev = r.update(4.52, 1.0, 1.0)
   assert [e["index"] for e in ev] == [1]
   assert ev[0]["energy_J"] == pytest.approx(0.5 * 1e4 / 4.5 * 0.02 ** 2)   # what it held
@@ -114,19 +117,23 @@ def test_viscous_ripstitch_tears_at_the_rate_that_holds_its_force():
   ea, length, c, f = 1e5, 10.0, 2000.0, 1000.0        # K = 1e4 N/m: K h / c = 0.005
   r = _linear(ea=ea, length=length, c=c, ripstitch=law.Ripstitch(f, 0.2), step=1e-3)
   assert r.viscous_tear
-  # at 5 cm the spring holds 500 N, the damper would add 2000 N at 1 m/s: the slider takes
-  # s = 1 - (1000 - 500) / 2000 = 0.75 m/s, and the tension is the tear force
+  # at 5 cm the spring holds 500 N, the damper would add 2000 N at 1 m/s. Sliding, the spring
+  # relaxes toward x_c = 0.1 m with tau = c / K = 0.2 s; over one 1 ms step it moves by
+  # (0.1 - 0.05)(1 - exp(-0.005)), so the slider takes the rest of the 1 mm (s ~ 1 - 0.25).
   ev = r.update(10.05, 1.0, 0.0)
   assert [e["name"] for e in ev] == ["ripstitch_start"]
-  assert r.slide_rate == pytest.approx(0.75)
+  s_exp = 1.0 - 0.05 * (1 - math.exp(-1e-3 / 0.2)) / 1e-3
+  assert r.slide_rate == pytest.approx(s_exp, rel=1e-9)
+  assert s_exp == pytest.approx(1.0 - (f - 500.0) / c, rel=1e-2)   # the damper's share
   t, te, td, sr = r.tension(10.05, 1.0, 0.0)
-  assert (t, te, sr) == (pytest.approx(f), pytest.approx(500.0), pytest.approx(0.75))
-  # half a step on, the slider has torn 0.375 mm; the spring's own rate is 0.25 m/s
+  # T = 500 + c (1 - s): the tear force to within the one-step relaxation (0.25 %)
+  assert (t, te, sr) == (pytest.approx(f, rel=2.5e-3), pytest.approx(500.0), pytest.approx(s_exp))
+  # half a step on, the slider has torn s h / 2; the spring's own rate is 1 - s
   t, te, td, sr = r.tension(10.05 + 0.5e-3, 1.0, 0.5e-3)
-  x = 0.05 + 0.5e-3 * 0.25
-  assert te == pytest.approx(1e4 * x) and t == pytest.approx(min(f, 1e4 * x + c * 0.25))
+  x = 0.05 + 0.5e-3 * (1.0 - s_exp)
+  assert te == pytest.approx(1e4 * x) and t == pytest.approx(min(f, 1e4 * x + c * (1 - s_exp)))
   r.update(10.051, 1.0, 1e-3)
-  assert r.torn == pytest.approx(0.75e-3)
+  assert r.torn == pytest.approx(s_exp * 1e-3)
 
 
 def test_damping_coefficient_is_a_fraction_of_critical():
