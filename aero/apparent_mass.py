@@ -131,7 +131,7 @@ class AddedMassInjector:
     """
     ma, mn, ia, inn, dma, dmn, dia, dinn = masses
     slots = self.slots
-    if self._after is not None and np.array_equal(d.M[slots], self._after):
+    if self._after is not None and d.M[slots].tolist() == self._after:
       d.M[slots] -= self._added  # d.M was not rebuilt since our last edit
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     dm = ma - mn
@@ -148,7 +148,7 @@ class AddedMassInjector:
     add[7] = inn
     add[8] = ia
     d.M[slots] += add
-    self._after = d.M[slots].copy()
+    self._after = d.M[slots].tolist()
     mujoco.mj_factorM(m, d)
 
     u, v, ww = vb

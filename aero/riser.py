@@ -362,12 +362,30 @@ class Riser:
     return events
 
 
-def apply_tendon_force(m, d, tendon_id: int, force: float) -> None:
-  """Adds a tension `force` (N, > 0 pulls the ends together) along a tendon to d.qfrc_passive.
+class TendonForce:
+  """Applies a tension along one tendon to d.qfrc_passive, through MuJoCo 4.0's sparse tendon
+  Jacobian (ten_J_rowadr, ten_J_rownnz, ten_J_colind: its sparsity is fixed by the model, so
+  it is read once).
 
-  Uses the sparse tendon Jacobian of MuJoCo 4.0 (ten_J_rowadr, ten_J_rownnz, ten_J_colind).
+  Args:
+    m: the compiled model. tendon_id: the tendon.
   """
-  a = m.ten_J_rowadr[tendon_id]
-  n = m.ten_J_rownnz[tendon_id]
-  cols = m.ten_J_colind[a:a + n]
-  d.qfrc_passive[cols] -= force * d.ten_J[a:a + n]
+
+  def __init__(self, m, tendon_id: int):
+    self.a = int(m.ten_J_rowadr[tendon_id])
+    self.n = int(m.ten_J_rownnz[tendon_id])
+    self.cols = m.ten_J_colind[self.a:self.a + self.n].copy()
+    c0 = int(self.cols[0]) if self.n else 0
+    # a contiguous block of dofs (two free bodies: all 12) is written through a slice, which
+    # costs a third of a fancy-indexed scatter
+    self.block = (c0, c0 + self.n) if np.array_equal(self.cols, np.arange(c0, c0 + self.n)) \
+        else None
+
+  def apply(self, d, force: float) -> None:
+    """Adds `force` (N, > 0 pulls the ends together) to d.qfrc_passive, shape (nv,)."""
+    jac = d.ten_J[self.a:self.a + self.n]
+    if self.block is not None:
+      c0, c1 = self.block
+      d.qfrc_passive[c0:c1] -= force * jac
+    else:
+      d.qfrc_passive[self.cols] -= force * jac

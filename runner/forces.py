@@ -117,6 +117,7 @@ class ForceModel:
     self.spv_dof = int(m.jnt_dofadr[m.body_jntadr[self.spv]])
     self.chute_dof = int(m.jnt_dofadr[m.body_jntadr[self.chute]])
     self.tendon = m.tendon("riser").id
+    self._tendon_force = riser_law.TendonForce(m, self.tendon)
     self.site_confluence = m.site("confluence").id
     self.site_attach = m.site("riser_attach").id
     self.riser = riser
@@ -271,7 +272,7 @@ class ForceModel:
       self._spring_work = 0.0
     tension, elastic, damp, slide = rs.tension(length, rate, t)
     if tension != 0.0:
-      riser_law.apply_tendon_force(m, d, tid, tension)
+      self._tendon_force.apply(d, tension)
 
     # --- Work integrals, by the integrator's own quadrature ------------------------------
     w3b = qv[so + 3:so + 6].tolist()
