@@ -115,6 +115,30 @@ def _airspeed(y: np.ndarray) -> float:
   return float(np.linalg.norm(y[7:10]))
 
 
+def _refuse_unmodelled(case) -> None:
+  """Raises ValueError if the case switches on a model the reference does not have, so that a
+  comparison never sets two different models against each other unawares."""
+  r, p = case.riser, case.parachute
+  why = []
+  if r.break_ties is not None and r.break_ties.enabled:
+    why.append("riser.break_ties (set enabled = false)")
+  if r.ripstitch is not None and r.ripstitch.enabled:
+    why.append("riser.ripstitch (set enabled = false)")
+  if r.load_curve is not None:
+    why.append("riser.load_curve (use axial_stiffness)")
+  if r.hysteresis != 0.0:
+    why.append("riser.hysteresis (set 0)")
+  if p.inflation != "time":
+    why.append('parachute.inflation = "distance" (use "time")')
+  for name in ("reefed", "full"):
+    if getattr(p.stages, name).overshoot != 1.0:
+      why.append(f"parachute.stages.{name}.overshoot (set 1.0)")
+  if case.switches.fixed_stage != "none":
+    why.append('switches.fixed_stage (set "none")')
+  if why:
+    raise ValueError(f"reference: {case.path}: not modelled by the reference: " + "; ".join(why))
+
+
 def run(case, rtol: float = 1e-10, atol: float = 1e-9, max_step: float = 0.01) -> Solution:
   """Integrates a case from mortar fire to its end; returns the Solution.
 
@@ -125,6 +149,7 @@ def run(case, rtol: float = 1e-10, atol: float = 1e-9, max_step: float = 0.01) -
   Raises:
     ValueError: the case needs something the reference does not model (module docstring).
   """
+  _refuse_unmodelled(case)
   P = Params(case)
   seq = case.sequence
   ends = [x for x in (seq.aft_cover_release, case.run.end_time) if x is not None]

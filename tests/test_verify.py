@@ -1,7 +1,8 @@
 """`chutedyn verify`: the MuJoCo model held against the independent reference.
 
-The gate: three of the comparison cases of cases/verify/ (the inflating canopy in both
-apparent-mass forms, and the rolling SPV) must pass every check of issue 4 (tension RMS within
+The gate: four of the comparison cases of cases/verify/ (the inflating canopy in both
+apparent-mass forms, the rolling SPV, and the 30 deg attitude, whose crossflow exercises the
+normal forces of both bodies) must pass every check of issue 4 (tension RMS within
 0.5 % of the peak, attitudes within 0.5 deg, positions within 0.1 % of the distance travelled).
 The full set runs with `chutedyn verify` (about a minute on 2 cores; docs/verification.md).
 """
@@ -18,7 +19,7 @@ from runner.case import load_case
 from runner.cli import main
 from runner.simulate import Simulation
 
-GATE = ("inflation", "inflation_paper", "roll_2rev")
+GATE = ("inflation", "inflation_paper", "roll_2rev", "attitude_30")
 
 
 def test_chutedyn_matches_the_reference(capsys):
@@ -48,3 +49,9 @@ def test_the_comparison_tells_the_apparent_mass_forms_apart(tmp_path):
 def test_unknown_case_exits_2(capsys):
   assert main(["verify", "--case", "no_such_case"]) == 2
   assert "no_such_case" in capsys.readouterr().err
+
+
+def test_the_reference_refuses_what_it_does_not_model(tmp_path):
+  nominal = load_case(CASES_DIR.parent / "queen_match" / "nominal.toml")  # attenuators, C_x
+  with pytest.raises(ValueError, match="riser.break_ties.*riser.ripstitch.*overshoot"):
+    integrate.run(nominal)
