@@ -10,9 +10,14 @@ the world frame turned 180 deg about x.)
 
 Bodies (both free, origins at their centres of mass):
   spv        z3 on the axis toward the nose. Riser attach site `riser_attach` at (0, 0, -LA),
-             the centre of the aft cover. The aft cover carries the sphere `aft_cover` that the
-             riser wraps over; the attach site sits 1 mm outside its pole, because an endpoint
-             inside a wrap geom disables wrapping (mujoco-notes.md §2a).
+             the pole of the aft cover. The aft cover is a hemispherical dome of the hull
+             radius: the sphere `aft_cover` that the riser wraps over is the cover itself, so
+             the wrapped riser's path and line of action are those of the real surface (a
+             flat-based cover with a rim corner would need another wrap geometry). The hull is
+             a cylinder from the dome's equator to the nose. The attach site sits 1 mm outside
+             the pole, because an endpoint inside a wrap geom disables wrapping
+             (mujoco-notes.md §2a). The visual geoms are 3 mm inside the wrap surface, so a
+             riser drawn on the cover shows.
   parachute  z1 on the axis from the canopy toward the confluence point (site `confluence`,
              (0, 0, Ls)). Before line stretch the same body is the deployment pack. Its inertial
              frame is turned 45 deg about z1 so that MuJoCo does not treat it as a "simple" body
@@ -99,11 +104,10 @@ def build_mjcf(spv: VehicleGeometry, chute: ParachuteGeometry, riser: RiserGeome
   r = spv.diameter / 2
   la = spv.attach_distance
   nose = spv.cm_from_nose
-  cover_len = min(0.15, 0.1 * spv.length)
-  hull_half = (spv.length - cover_len) / 2
-  hull_centre = nose - hull_half
-  cover_centre = -la + cover_len / 2
-  sphere_z = -la + r + 0.001
+  sphere_z = -la + r + 0.001           # dome centre; its pole is 1 mm aft of the attach site
+  hull_half = (nose - sphere_z) / 2     # the hull runs from the dome's equator to the nose
+  hull_centre = (nose + sphere_z) / 2
+  r_vis = r - 0.003
   ixx, _, izz = spv.inertia
   cx, _, cz = chute.inertia
   rc = chute.inflated_radius
@@ -145,9 +149,9 @@ def build_mjcf(spv: VehicleGeometry, chute: ParachuteGeometry, riser: RiserGeome
       <freejoint name="spv"/>
       <inertial pos="0 0 0" mass="{_f(spv.mass)}" diaginertia="{_v(ixx, ixx, izz)}"/>
       <geom name="hull_visual" class="visual" type="cylinder" material="hull"
-            size="{_v(r, hull_half)}" pos="0 0 {_f(hull_centre)}"/>
-      <geom name="aft_cover_visual" class="visual" type="cylinder" material="cover"
-            size="{_v(r, cover_len / 2)}" pos="0 0 {_f(cover_centre)}"/>
+            size="{_v(r_vis, hull_half)}" pos="0 0 {_f(hull_centre)}"/>
+      <geom name="aft_cover_visual" class="visual" type="sphere" material="cover"
+            size="{_f(r_vis)}" pos="0 0 {_f(sphere_z)}"/>
       <geom name="hull" class="collision" type="cylinder"
             size="{_v(r, hull_half)}" pos="0 0 {_f(hull_centre)}"/>
       <geom name="aft_cover" class="wrap" type="sphere" size="{_f(r)}" pos="0 0 {_f(sphere_z)}"/>

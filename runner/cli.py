@@ -73,7 +73,12 @@ def cmd_events(args) -> int:
   if not Path(args.mcap).is_file():
     print(f"chutedyn: {args.mcap}: no such file", file=sys.stderr)
     return 2
-  res = analyse(args.mcap)
+  try:
+    res = analyse(args.mcap)
+  except Exception as err:  # a damaged or foreign file: say so, do not trace back
+    print(f"chutedyn: {args.mcap}: cannot read it as a chutedyn MCAP log "
+          f"({type(err).__name__}: {err})", file=sys.stderr)
+    return 2
   print(json.dumps(res, indent=2) if args.json else format_table(res))
   return 0
 
@@ -83,7 +88,13 @@ def cmd_plot(args) -> int:
   if not Path(args.mcap).is_file():
     print(f"chutedyn: {args.mcap}: no such file", file=sys.stderr)
     return 2
-  for p in plot_run(args.mcap, args.out):
+  try:
+    paths = plot_run(args.mcap, args.out)
+  except Exception as err:  # a damaged or foreign file: say so, do not trace back
+    print(f"chutedyn: {args.mcap}: cannot read it as a chutedyn MCAP log "
+          f"({type(err).__name__}: {err})", file=sys.stderr)
+    return 2
+  for p in paths:
     print(f"wrote {p}")
   return 0
 

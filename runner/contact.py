@@ -171,12 +171,22 @@ class ContactTracker:
       e["cover_angle_end_deg"] = c["cover_angle_deg"]
       return []
     if self.active:
-      self.active = False
-      e = self.episode
-      ev = {"name": "contact_end", "t_s": t, "start_s": e["start_s"],
+      return [self._end(t)]
+    return []
+
+  def finish(self, t: float) -> list[dict]:
+    """Closes an episode still open when the run ends at t (s): contact_end, "ongoing": true."""
+    if not self.active:
+      return []
+    ev = self._end(t)
+    ev["ongoing"] = True
+    return [ev]
+
+  def _end(self, t: float) -> dict:
+    self.active = False
+    e = self.episode
+    return {"name": "contact_end", "t_s": t, "start_s": e["start_s"],
             "duration_s": t - e["start_s"], "max_arc_deg": e["max_arc_deg"],
             "peak_normal_force_N": e["peak_normal_force_N"], "peak_t_s": e["peak_t_s"],
             "cover_angle_start_deg": e["cover_angle_start_deg"],
             "cover_angle_end_deg": e.get("cover_angle_end_deg", e["cover_angle_start_deg"])}
-      return [ev]
-    return []

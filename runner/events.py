@@ -79,6 +79,13 @@ def analyse_messages(msgs: dict) -> dict:
     res.update({"riser_angle_max_deg": None, "riser_angle_max_t_s": None,
                 "riser_angle_final_deg": None})
   res["settled_t_s"] = settled_time(msgs.get("/spv/aero", []))
+  names = {e.get("name"): e for e in events}
+  if "diverged" in names:
+    res["status"] = "diverged"
+  elif names.keys() & {"aft_cover_release", "end", "ground_impact"}:
+    res["status"] = "complete"
+  else:
+    res["status"] = "incomplete"  # interrupted, or a log that was cut short
   rel = [e["t_s"] for e in events if e.get("name") == "aft_cover_release"]
   res["aft_cover_release_s"] = rel[0] if rel else None
   ends = [m[-1]["t_s"] for m in msgs.values() if m]
@@ -140,9 +147,12 @@ def _contacts(events: list, contact: list, riser: list) -> list[dict]:
     for i, s in enumerate(starts):
       e = ends[i] if i < len(ends) else None
       end = e["t_s"] if e else (contact[-1]["t_s"] if contact else s["t_s"])
-      inside = [c for c in contact if s["t_s"] - 1e-12 <= c["t_s"] < end - 1e-12]
+      ongoing = e is None or bool(e.get("ongoing"))
+      # an ended episode's end is the first state out of contact; an ongoing one's, its last in
+      inside = [c for c in contact if s["t_s"] - 1e-12 <= c["t_s"]
+                and (c["t_s"] <= end + 1e-12 if ongoing else c["t_s"] < end - 1e-12)]
       ep = {"start_s": s["t_s"], "end_s": end, "samples": inside, "event": e}
-      if e is None:
+      if ongoing:
         ep["ongoing"] = True
       eps.append(ep)
   elif contact:
@@ -238,7 +248,11 @@ def _f(x, fmt: str) -> str:
 
 def format_table(res: dict) -> str:
   """The printed form of `analyse`'s result."""
-  lines = ["contact episodes:"]
+  lines = []
+  if res.get("status", "complete") != "complete":
+    lines.append(f"run status: {res['status']} (log ends at t = {res['end_s']} s); the figures "
+                 "below cover only what was logged")
+  lines.append("contact episodes:")
   if not res["contacts"]:
     lines.append("  none")
   else:

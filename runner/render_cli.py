@@ -61,7 +61,17 @@ def _render(log: Path, out: Path, opts, still: float | None) -> int:
   return 0
 
 
+VIDEO_SUFFIXES = (".mp4",)
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
 def cmd_render(args) -> int:
+  want = IMAGE_SUFFIXES if args.still is not None else VIDEO_SUFFIXES
+  if Path(args.out).suffix.lower() not in want:
+    what = "an image" if args.still is not None else "a video"
+    print(f"chutedyn: --out {args.out}: expected {what} file name ending in "
+          f"{' or '.join(want)}", file=sys.stderr)
+    return 2
   if select_backend() is None:
     return 4
   from runner.render import RenderOptions

@@ -253,6 +253,10 @@ class Simulation:
       raise_after = None
     finally:
       wall = time.perf_counter() - wall0
+    for ev in self.contacts.finish(snap.get("t", d.time)):  # an episode open at the end
+      seq.events.append(ev)
+      if log:
+        log.write("/events", ev["t_s"], ev)
     summary = build_summary(self, steps=steps, wall_s=wall, status=status)
     if log:
       for name, pk in summary["peaks"].items():

@@ -7,7 +7,8 @@ Keys (SI units, named in each key):
          riser_tension_N, parachute_cds_m2, terminal_speed_m_s},
   mortar {impulse_N_s, force_N, stroke_time_s},
   loads {mortar_reaction_peak_N, attach_point {peak_force_N, t_s, direction_spv,
-         angle_from_aft_axis_deg}},
+         angle_from_aft_axis_deg}, aft_cover {peak_normal_force_N, t_s} or null: the largest
+         push of a wrapped riser on the aft cover (runner/contact.py)},
   pflanz {reefed_inflation | full_inflation: {A, X1, C_x, j, q0_Pa, cds_m2, v0_m_s, t_f_s, mass_kg,
           predicted_N, simulated_N}},
   energy_J (runner/energy.py: kinetic_at_line_stretch, break_ties, ripstitch, riser_damping,
@@ -78,12 +79,16 @@ def build_summary(sim, *, steps: int, wall_s: float, status: str) -> dict:
     energy = budget(sim.case, g, seq.at_line_stretch, snap)
     if seq.at_reefed_open is not None:
       energy["deployment"] = budget(sim.case, g, seq.at_line_stretch, seq.at_reefed_open)
+  ends = [e for e in seq.events if e["name"] == "contact_end"]
+  cover = max(ends, key=lambda e: e["peak_normal_force_N"]) if ends else None
   tn, t_pk, u = seq.attach_peak
   loads = {
       "mortar_reaction_peak_N": sim.mortar.step_force(sim.m.opt.timestep),
       "mortar_reaction_peak_t_s": 0.0,
       "attach_point": {"peak_force_N": tn, "t_s": t_pk, "direction_spv": list(u),
                        "angle_from_aft_axis_deg": math.degrees(math.acos(max(-1.0, min(1.0, -u[2]))))},
+      "aft_cover": ({"peak_normal_force_N": cover["peak_normal_force_N"],
+                     "t_s": cover["peak_t_s"]} if cover else None),
   }
   return {
       "case": sim.case.name,

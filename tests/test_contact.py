@@ -138,3 +138,7 @@ def test_tracker_exact_times_and_peaks():
   assert end["peak_t_s"] == 0.002
   assert (end["cover_angle_start_deg"], end["cover_angle_end_deg"]) == (80, 40)
   assert tr.active
+  # the run ends in contact: the open episode is closed, marked ongoing, at the last state
+  (last,) = tr.finish(0.007)
+  assert (last["name"], last["t_s"], last["ongoing"]) == ("contact_end", 0.007, True)
+  assert last["start_s"] == 0.006 and not tr.active and tr.finish(0.008) == []

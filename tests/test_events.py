@@ -9,7 +9,7 @@ import pytest
 
 from conftest import ROOT
 from runner.cli import main
-from runner.events import analyse, read, tumbles
+from runner.events import analyse, analyse_messages, format_table, read, tumbles
 from runner.mcaplog import McapLog
 
 DT = 0.01  # s, sample interval of the hand-built log
@@ -94,6 +94,7 @@ def test_hand_built_contacts_from_events(hand):
   assert c1["path"][0] == {"t_s": 0.25, "cover_angle_deg": 80.0, "azimuth_deg": 0.0,
                            "hull_distance_m": 0.1}
   assert c2["start_s"] == 4.0 and c2["end_s"] == 5.0 and c2["ongoing"]
+  assert len(c2["path"]) == 101 and c2["path"][-1]["t_s"] == pytest.approx(5.0)  # last included
 
 
 def test_hand_built_contacts_from_samples_only(tmp_path):
@@ -162,6 +163,9 @@ def test_base_first_case_rights_itself_with_contact(run_180):
   # contact events in the summary match the log
   starts = [e for e in summary["events"] if e["name"] == "contact_start"]
   assert [e["t_s"] for e in starts] == [c["start_s"] for c in res["contacts"]]
+  # the summary names the largest push on the aft cover (for sizing the cover or a sleeve)
+  cover = summary["loads"]["aft_cover"]
+  assert cover["peak_normal_force_N"] == max(x["peak_force_N"] for x in res["contacts"])
 
 
 def test_base_first_case_stays_planar(run_180):
@@ -200,3 +204,23 @@ def test_plot_writes_pngs(run_180, tmp_path):
 def test_events_missing_file(tmp_path, capsys):
   assert main(["events", str(tmp_path / "none.mcap")]) == 2
   assert "no such file" in capsys.readouterr().err
+
+
+def test_events_and_plot_refuse_a_damaged_log(nominal_run, tmp_path, capsys):
+  _, out = nominal_run
+  data = (out / "run.mcap").read_bytes()
+  cut = tmp_path / "cut.mcap"
+  cut.write_bytes(data[: len(data) // 2])          # what a killed run leaves behind
+  junk = tmp_path / "junk.mcap"
+  junk.write_bytes(b"not an mcap file at all")
+  for p in (cut, junk):
+    assert main(["events", str(p)]) == 2
+    assert main(["plot", str(p), "--out", str(tmp_path / "plots")]) == 2
+    assert "cannot read it as a chutedyn MCAP log" in capsys.readouterr().err
+
+
+def test_events_reports_a_diverged_run():
+  res = analyse_messages({"/events": [{"t_s": 0.0, "name": "mortar_fire"},
+                                      {"t_s": 0.4, "name": "diverged"}]})
+  assert res["status"] == "diverged"
+  assert "run status: diverged" in format_table(res)

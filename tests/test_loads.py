@@ -333,6 +333,7 @@ def test_nominal_reports_loads_and_closes_its_energy_budget(nominal_run):
   for k in range(1, 11):
     assert s["peaks"][f"break_tie_{k}"]["riser_tension_N"] == pytest.approx(200 * 4.4482216152605)
   assert s["peaks"]["ripstitch"]["riser_tension_N"] == pytest.approx(4000 * 4.4482216152605)
+  assert s["loads"]["aft_cover"] is None                  # nominal: the riser never wraps
   att = s["loads"]["attach_point"]
   assert att["peak_force_N"] == pytest.approx(max(p["riser_tension_N"] for p in s["peaks"].values()),
                                               rel=1e-12)

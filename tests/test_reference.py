@@ -32,6 +32,12 @@ class ConstantAir:
     return 0.0
 
 
+# the reference has the paper's riser and filling (reference/integrate.py refuses the rest)
+PAPER_MODEL = ("[riser.break_ties]\nenabled = false\n[riser.ripstitch]\nenabled = false\n"
+               "[parachute.stages.reefed]\novershoot = 1.0\n"
+               "[parachute.stages.full]\novershoot = 1.0\n")
+
+
 def _params(tmp_path, body=""):
   return model.Params(load_case(write_case(tmp_path, body)))
 
@@ -182,7 +188,7 @@ def test_elastic_riser_system_conserves_energy_momentum_and_angular_momentum(tmp
   body = ('[switches]\ngravity = false\nparachute_aero = false\nspv_aero = false\n'
           'apparent_mass = false\n[riser]\ndamping_ratio = 0.0\n'
           '[initial]\npitch_rate = "20 deg/s"\nroll_rate = "1 rev/s"\n'
-          '[run]\nend_time = "0.6 s"\n[sequence]\naft_cover_release = false\n')
+          '[run]\nend_time = "0.6 s"\n[sequence]\naft_cover_release = false\n' + PAPER_MODEL)
   case = load_case(write_case(tmp_path, body))
   sol = integrate.run(case)
   P = sol.params
@@ -211,7 +217,8 @@ def test_riser_rates_of_equations_44_to_46(tmp_path):
   """P2, Q2 and dL/dt from the end velocities match finite differences of the riser's
   direction and length along a reference run."""
   case = load_case(write_case(tmp_path, '[run]\nend_time = "0.4 s"\n'
-                              '[initial]\nattitude = "20 deg"\n[sequence]\naft_cover_release = false\n'))
+                              '[initial]\nattitude = "20 deg"\n[sequence]\naft_cover_release = false\n'
+                              + PAPER_MODEL))
   sol = integrate.run(case)
   P = sol.params
   rs = lambda t: model.riser(P, *_ends(sol.state(t), P))

@@ -188,6 +188,9 @@ def test_still_and_bad_options(gl, nominal_log, tmp_path, capsys):
   assert main(["render", str(bad), "--out", str(tmp_path / "x.mp4")]) == 2
   err = capsys.readouterr().err
   assert str(bad) in err and "MCAP" in err
+  for argv in (["--out", str(tmp_path / "x.gif")], ["--still", "0.5", "--out", str(tmp_path / "x.mp4")]):
+    assert main(["render", str(nominal_log)] + argv) == 2
+    assert "expected" in capsys.readouterr().err
 
 
 def test_run_with_video(gl, tmp_path, capsys):
