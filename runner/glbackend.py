@@ -64,6 +64,9 @@ def select(backends=BACKENDS) -> str:
     err = probe(b)
     if err is None:
       os.environ["MUJOCO_GL"] = b
+      # the probe ran without the user's PYOPENGL_PLATFORM; keep PyOpenGL on the same platform
+      if os.environ.get("PYOPENGL_PLATFORM", b) != b:
+        os.environ["PYOPENGL_PLATFORM"] = b
       return b
     errors.append(f"{b}: {err} (Debian packages: {PACKAGES.get(b, '?')})")
   raise BackendError("no headless OpenGL backend works:\n  " + "\n  ".join(errors))

@@ -5,7 +5,7 @@
     chutedyn render RUN.mcap --still T --out frame.png
 
 The log's model.xml is compiled and each frame's state is interpolated from the logged MuJoCo
-states (runner/replay.py) at t_k = start + k / fps, k = 0 .. N - 1, N = round((end - start) fps):
+states (runner/replay.py) at t_k = start + k / fps, k = 0 .. N - 1, N = (end - start) fps rounded:
 the video runs at `fps` frames per second of sim time. Each frame runs mj_forward (kinematics,
 and the riser's wrap path) and mujoco.Renderer; runner/scenery.py adds the riser, canopy size,
 suspension lines and the marker lattice, runner/overlay.py the text and altitude tape.
@@ -57,10 +57,11 @@ class RenderOptions:
 
 
 def frame_times(rep: rp.Replay, opts: RenderOptions) -> np.ndarray:
-  """Frame times (s), shape (N,), N = round((end - start) fps)."""
+  """Frame times (s), shape (N,), N = (end - start) fps rounded half up, at least 1 (a clip
+  shorter than a frame is its first frame)."""
   start = rep.t_start if opts.start is None else opts.start
   end = rep.t_end if opts.end is None else opts.end
-  n = int(round((end - start) * opts.fps))
+  n = max(1, int(math.floor((end - start) * opts.fps + 0.5)))
   return start + np.arange(n) / opts.fps
 
 
