@@ -10,7 +10,8 @@ Files written to DIR:
   altitude.png          SPV altitude (m)
   velocity.png          SPV and parachute speed (m/s)
   dynamic_pressure.png  SPV and parachute dynamic pressure (Pa)
-  contact.png           wrapped arc (deg), contact-point cover angle (deg), normal force (N)
+  contact.png           wrapped arc (deg), contact-point cover angle (deg), normal force (kN),
+                        over the contact episodes (with a margin)
 Uses matplotlib's Agg backend (no display needed).
 """
 
@@ -52,6 +53,7 @@ def _series(msgs: list, key, scale: float = 1.0):
 
 def _decorate(ax, phases: list, events: list) -> None:
   """Shades the phases and marks the events on an axes."""
+  xlim = ax.get_xlim()  # axvspan may widen it
   spans = []
   for p in phases:
     if not spans or spans[-1][0] != p["phase"]:
@@ -60,9 +62,11 @@ def _decorate(ax, phases: list, events: list) -> None:
   for i, (name, t0, t1) in enumerate(spans):
     t1 = spans[i + 1][1] if i + 1 < len(spans) else t1
     ax.axvspan(t0, t1, color=_PHASE_COLOURS.get(name, "#f5f5f5"), zorder=0, lw=0)
+  ax.set_xlim(xlim)
   ymax = ax.get_ylim()[1]
+  x0, x1 = ax.get_xlim()
   for e in events:
-    if e.get("name") in _MARKED:
+    if e.get("name") in _MARKED and x0 <= e["t_s"] <= x1:
       contact = e["name"].startswith("contact")
       ax.axvline(e["t_s"], color="tab:red" if contact else "0.4", lw=0.6,
                  ls=":" if contact else "--", zorder=1)
@@ -73,10 +77,13 @@ def _decorate(ax, phases: list, events: list) -> None:
   ax.set_xlabel("time from mortar fire (s)")
 
 
-def _figure(out: Path, name: str, title: str, ylabel: str, lines: list, phases, events) -> Path:
+def _figure(out: Path, name: str, title: str, ylabel: str, lines: list, phases, events,
+            xlim: tuple | None = None) -> Path:
   fig, ax = plt.subplots(figsize=(10, 4.5), dpi=110)
   for t, v, label in lines:
     ax.plot(t, v, lw=0.9, label=label)
+  if xlim is not None:
+    ax.set_xlim(*xlim)
   ax.set_title(title)
   ax.set_ylabel(ylabel)
   if len(lines) > 1:
@@ -87,6 +94,16 @@ def _figure(out: Path, name: str, title: str, ylabel: str, lines: list, phases, 
   fig.savefig(p)
   plt.close(fig)
   return p
+
+
+def _contact_window(contact: list) -> tuple | None:
+  """The time axis of contact.png: the contact episodes with a margin (s), or the whole log."""
+  touching = [c["t_s"] for c in contact if c["in_contact"]]
+  if not touching:
+    return None
+  span = touching[-1] - touching[0]
+  pad = max(0.1, 0.2 * span)
+  return (max(contact[0]["t_s"], touching[0] - pad), min(contact[-1]["t_s"], touching[-1] + pad))
 
 
 def plot_run(path, out_dir) -> list[Path]:
@@ -136,5 +153,6 @@ def plot_run(path, out_dir) -> list[Path]:
     files.append(_figure(out, "contact", "Riser / SPV contact", "deg  |  kN", [
         (*_series(contact, lambda c: c["arc_deg"] if c["in_contact"] else 0.0), "wrapped arc (deg)"),
         ([c[0] for c in cov], [c[1] for c in cov], "contact point from the aft pole (deg)"),
-        (*_series(contact, "normal_force_N", 1e-3), "normal force on SPV (kN)")], ph, ev))
+        (*_series(contact, "normal_force_N", 1e-3), "normal force on SPV (kN)")], ph, ev,
+        xlim=_contact_window(contact)))
   return files
