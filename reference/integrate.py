@@ -12,6 +12,11 @@ scipy.integrate.solve_ivp (DOP853, rtol 1e-10 by default) from the end of the on
   reefed           to the disreef time.
   full_inflation   t_f = n_full D0 / v_disreef.
   full             to the end (aft cover release or run.end_time).
+With `switches.fixed_stage` set (a stage name), the canopy has that stage's tables and drag
+area from mortar fire on (the apparent mass sized from its drag area; its air forces from
+mortar exit), as chutedyn's runner/simulate.py and runner/sequence.py hold it: pieces mortar,
+bag (to line stretch, the name of chutedyn's phase) and one piece named after the stage to the
+end, with no filling and no reefed_open or full_open; the disreef has no effect.
 Events are taken at their exact times; chutedyn takes them at step boundaries (its sequence
 docstring gives the lags), which is one of the differences the comparison measures.
 Not modelled (the cases in cases/verify/ avoid them): a disreef before line stretch or during
@@ -133,8 +138,6 @@ def _refuse_unmodelled(case) -> None:
   for name in ("reefed", "full"):
     if getattr(p.stages, name).overshoot != 1.0:
       why.append(f"parachute.stages.{name}.overshoot (set 1.0)")
-  if case.switches.fixed_stage != "none":
-    why.append('switches.fixed_stage (set "none")')
   if why:
     raise ValueError(f"reference: {case.path}: not modelled by the reference: " + "; ".join(why))
 
@@ -172,7 +175,11 @@ def run(case, rtol: float = 1e-10, atol: float = 1e-9, max_step: float = 0.01) -
     y, t = r.y[:, -1].copy(), t_stop
     return r.status == 1
 
-  bag = Canopy(st["bag"], st["bag"])
+  fixed = case.switches.fixed_stage
+  # A fixed stage (switches.fixed_stage, for verification) is the canopy from mortar fire on:
+  # its tables and drag area (so its apparent mass) in every piece, the pack in the tube
+  # included (it feels no air there); no filling, so the disreef changes nothing.
+  bag = Canopy(st["bag"], st["bag"]) if fixed == "none" else Canopy(st[fixed], st[fixed])
   mortar_force = P.mortar_impulse / P.stroke_time
   go("mortar", min(P.stroke_time, t_end), bag, False, mortar_force)
   if t >= t_end:
@@ -183,6 +190,13 @@ def run(case, rtol: float = 1e-10, atol: float = 1e-9, max_step: float = 0.01) -
     return f["riser"]["L"] - P.L0
   stretch.terminal, stretch.direction = True, 1.0
   if not go("bag", t_end, bag, True, event=stretch):
+    return sol
+  if fixed != "none":
+    sol.events["line_stretch"] = t
+    # chutedyn still raises the disreef event (its time has no effect on a fixed stage)
+    if seq.disreef > t and seq.disreef < t_end:
+      sol.events["disreef"] = seq.disreef
+    go(fixed, t_end, bag, True)
     return sol
   if seq.disreef <= t:
     raise ValueError("reference: a disreef before line stretch is not modelled")

@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from reference import frames, integrate, model
+from reference.verify import CASES_DIR
 from runner.case import load_case
 from tests.conftest import NOMINAL, write_case
 
@@ -232,3 +233,39 @@ def test_riser_rates_of_equations_44_to_46(tmp_path):
   assert (c["L"] - a["L"]) / (2 * h) == pytest.approx(b["L_dot"], rel=1e-6)
   assert b["e"] == pytest.approx([math.sin(th) * math.cos(g), math.sin(th) * math.sin(g),
                                   math.cos(th)], abs=1e-12)
+
+
+def test_fixed_full_stage_settles_to_the_analytic_terminal_descent(monkeypatch):
+  """cases/verify/steady_descent_fixed.toml in uniform air: the full canopy is held from mortar
+  exit on (no filling), and after the snatch the system's speed follows the analytic approach
+  to the hand terminal speed v_t = sqrt(2 m g / (rho (CdS_canopy + C_T3 S3))):
+  (m + M_A) v' = m g (1 - v^2 / v_t^2), so v = v_t coth(g' t / v_t + c), g' = g m / (m + M_A),
+  the canopy's axial apparent mass M_A (its full drag area) being carried but not weighed.
+  (In the real atmosphere v_t falls as the system descends, and the speed lags it by about 1 %
+  at 15,000 ft: the case's verify rows, not this test, use the real air.)"""
+  monkeypatch.setattr(model, "Atmosphere", ConstantAir)
+  case = load_case(CASES_DIR / "steady_descent_fixed.toml")
+  case.run.end_time = 4.0                                   # the test's budget: ~9 s of reference
+  sol = integrate.run(case)
+  assert [p.phase for p in sol.pieces] == ["mortar", "bag", "full"]
+  assert list(sol.events) == ["line_stretch"]               # no reefed_open, no full_open
+  full = sol.params.stages["full"]
+  assert all(p.canopy.a is full and p.canopy.b is full and p.canopy.tf == 0.0 for p in sol.pieces)
+  P, air = sol.params, ConstantAir()
+  m = P.m1 + P.m3
+  speed = lambda t: float(np.linalg.norm(sol.state(t)[20:23]))
+  v_t = math.sqrt(2 * m * model.G0 / (air.rho * (full.cds + P.ct3(0.0, speed(4.0) / air.a) * P.S3)))
+  M_A = model.apparent_masses(P, air.rho, 0.0, full.cds, 0.0)[0][2]
+  g_eff = model.G0 * m / (m + M_A)
+  t1 = 1.5                                                  # the snatch is over (line stretch 0.27 s)
+  c = math.atanh(v_t / speed(t1))
+  assert speed(t1) / v_t - 1 > 0.10                         # well off the equilibrium here
+  for t in (2.0, 3.0, 4.0):
+    # within 0.1 % of the speed (1 % of its excess): the rest is the path's 2-4 deg tilt from the
+    # vertical and the bodies' pendulum motion, which the one-dimensional law leaves out
+    assert speed(t) == pytest.approx(v_t / math.tanh(g_eff * (t - t1) / v_t + c), rel=1e-3)
+  # and it gets there: from 17 % above v_t after the bag phase to under 5 % at 4 s, the flight
+  # path turning toward the vertical (5 deg at mortar fire)
+  assert speed(0.5) / v_t - 1 > 0.15 and speed(4.0) / v_t - 1 < 0.05
+  R3, C3 = frames.quat_to_matrix(sol.state(4.0)[16:20]), sol.state(4.0)[20:23]
+  assert math.degrees(math.acos((R3 @ C3)[2] / speed(4.0))) < 3.0
