@@ -28,6 +28,15 @@ def nominal_run(tmp_path_factory):
   return summary, out
 
 
+# Case text that switches off every external force: no gravity, no air, no apparent mass.
+NO_FORCES = """[switches]
+gravity = false
+parachute_aero = false
+spv_aero = false
+apparent_mass = false
+"""
+
+
 def write_case(tmp_path: Path, body: str, name: str = "case.toml") -> Path:
   """Writes a case that extends the nominal case, with `body` appended."""
   p = tmp_path / name

@@ -18,17 +18,11 @@ from aero.atmosphere import Atmosphere
 from aero.opening import force_reduction_factor
 from runner.case import load_case
 from runner.simulate import Simulation
-from tests.conftest import NOMINAL, write_case
+from tests.conftest import NO_FORCES, NOMINAL, write_case
 
 # Two free bodies: no gravity, no air, no apparent mass; the mortar sets them apart at the
 # muzzle speed, so they close on the riser at Delta v = muzzle_velocity (120 ft/s).
-FREE = """
-[switches]
-gravity = false
-parachute_aero = false
-spv_aero = false
-apparent_mass = false
-[sequence]
+FREE = NO_FORCES + """[sequence]
 aft_cover_release = false
 [run]
 end_time = "{end}"

@@ -12,16 +12,9 @@ from aero import riser as law
 from runner.case import load_case
 from runner.forces import installed
 from runner.simulate import Simulation
-from tests.conftest import write_case
+from tests.conftest import NO_FORCES, write_case
 
-FORCE_FREE = """
-name = "riser_statics"
-[switches]
-gravity = false
-parachute_aero = false
-spv_aero = false
-apparent_mass = false
-[riser.break_ties]
+FORCE_FREE = 'name = "riser_statics"\n' + NO_FORCES + """[riser.break_ties]
 enabled = false
 [riser.ripstitch]
 enabled = false

@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 
 from runner.case import load_case
 from runner.simulate import Simulation
-from tests.conftest import write_case
+from tests.conftest import NO_FORCES, write_case
 
 
 def _run(tmp_path, body):
@@ -25,14 +25,7 @@ def _rows(tmp_path, topic):
 
 
 def test_mortar_impulse_and_momentum(tmp_path):
-  sim, _ = _run(tmp_path, """
-name = "mortar_only"
-[switches]
-gravity = false
-parachute_aero = false
-spv_aero = false
-apparent_mass = false
-[sequence]
+  sim, _ = _run(tmp_path, 'name = "mortar_only"\n' + NO_FORCES + """[sequence]
 aft_cover_release = false
 [run]
 end_time = "0.05 s"
