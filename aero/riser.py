@@ -202,12 +202,9 @@ class Riser:
       self.cap, self.cap_source = min(caps)
     else:
       self.cap = math.inf
-    self.viscous_tear = self.cap_source == "ripstitch" and self._viscous_ok()
-
-  def _viscous_ok(self) -> bool:
-    """True if the ripstitch is a slider in series with the spring and damper (any damping);
-    without damping it is rigid-plastic, positioned between steps."""
-    return self.damping > 0.0
+    # with damping the ripstitch is a slider in series with the spring and damper; without, it
+    # is rigid-plastic, positioned between steps
+    self.viscous_tear = self.cap_source == "ripstitch" and self.damping > 0.0
 
   def _tangent_stiffness(self, tension: float) -> float:
     """dT_b/dx (N/m) at the stretch where T_b = tension."""
@@ -302,7 +299,6 @@ class Riser:
     events = []
     held = self._held + spring_work if spring_work is not None else None
     rs = self.ripstitch
-    self._set_cap()  # damping and step may have been set after construction
     if self.slide_rate > 0.0:
       self.torn, _ = self._torn_at(t)
       self.slide_rate = 0.0

@@ -24,6 +24,8 @@ from runner.case import load_case
 from runner.contact import ContactProbe
 from runner.simulate import Simulation
 
+from bench_nominal import bare_steps  # benchmarks/ is on sys.path when run as a script
+
 CASE = Path(__file__).resolve().parents[1] / "cases" / "queen_match" / "attitude_180.toml"
 
 
@@ -33,15 +35,6 @@ def run(case, contact: bool) -> tuple[float, int]:
     sim.forces.contact = None
   s = sim.run(None)
   return s["wall_s"], s["steps"]
-
-
-def bare(case, n: int) -> float:
-  sim = Simulation(case)
-  m, d = sim.m, sim.d
-  t0 = time.perf_counter()
-  for _ in range(n):
-    mujoco.mj_step(m, d)
-  return time.perf_counter() - t0
 
 
 def probe_call(case, psi_deg: float, n: int = 20000) -> float:
@@ -74,7 +67,7 @@ def main() -> None:
     w, steps = run(case, True)
     on.append(w)
     off.append(run(case, False)[0])
-    br.append(bare(case, steps))
+    br.append(bare_steps(case, steps))
   w_on, w_off, w_bare = (statistics.median(x) for x in (on, off, br))
   wrapped = statistics.median(probe_call(case, 150.0) for _ in range(args.repeat))
   straight = statistics.median(probe_call(case, 30.0) for _ in range(args.repeat))

@@ -25,7 +25,7 @@ NOMINAL = Path(__file__).resolve().parents[1] / "cases" / "queen_match" / "nomin
 
 
 def bare_steps(case, n: int) -> float:
-  """Seconds for n bare mj_step calls (Python loop) of the nominal model, no callback."""
+  """Seconds for n bare mj_step calls (Python loop) of the case's model, no callback."""
   sim = Simulation(case)
   m, d = sim.m, sim.d
   t0 = time.perf_counter()

@@ -310,7 +310,7 @@ class ForceModel:
       })
       if self.contact is not None:
         self.snap["contact"] = self.contact.measure(m, d, tension, length > rs.unstretched)
-      self.snap["spv"].update(self._body_state(d, self.spv, v3, qv[so + 3:so + 6].tolist()))
+      self.snap["spv"].update(self._body_state(d, self.spv, v3, w3b))
       self.snap["parachute"].update(self._body_state(d, self.chute, v1, w1))
 
   @staticmethod

@@ -49,7 +49,7 @@ def _stage(name: str, s) -> StageCoefficients:
 
 
 def _riser(c) -> riser_law.Riser:
-  """The Riser of a case: material, hysteresis and attenuators (damping is set afterwards)."""
+  """The Riser of a case: material, damping, hysteresis and attenuators."""
   r = c.riser
   if r.load_curve is not None:
     backbone = riser_law.Backbone(r.load_curve.strain, r.load_curve.load)
@@ -62,9 +62,12 @@ def _riser(c) -> riser_law.Riser:
   rip = None
   if r.ripstitch is not None and r.ripstitch.enabled:
     rip = riser_law.Ripstitch(r.ripstitch.tear_force, r.ripstitch.stroke)
-  return riser_law.Riser(length=r.unstretched_length, backbone=backbone,
+  # damping: a fraction of critical for the pack/SPV mode of the full-length riser
+  k = riser_law.stiffness(backbone.slope0, r.unstretched_length)
+  damping = riser_law.damping_coefficient(r.damping_ratio, k, c.parachute.mass, c.spv.mass)
+  return riser_law.Riser(length=r.unstretched_length, backbone=backbone, damping=damping,
                          hysteresis=r.hysteresis, hysteresis_rate=r.hysteresis_rate, ties=ties,
-                         ripstitch=rip)
+                         ripstitch=rip, step=c.run.timestep)
 
 
 def _quat_from_mat(R: np.ndarray) -> np.ndarray:
@@ -93,7 +96,6 @@ class Simulation:
     self.chute_geom = ParachuteGeometry(p.mass, p.inertia, p.nominal_diameter,
                                         p.confluence_distance, p.aero_reference, r_full)
     self.riser = _riser(c)
-    self.riser.step = c.run.timestep
     gravity = 9.80665 if c.switches.gravity else 0.0  # standard gravity, CGPM 1901
     # The tendon carries the riser's path only: its force comes from the callback (aero/riser.py)
     self.xml = build_mjcf(self.spv_geom, self.chute_geom,
@@ -115,9 +117,6 @@ class Simulation:
     self.mortar = Mortar(c.mortar.muzzle_velocity, c.mortar.stroke_time, p.mass, c.spv.mass)
     fixed = c.switches.fixed_stage
     self.canopy = CanopyState(self.stages["bag" if fixed == "none" else fixed])
-    k = riser_law.stiffness(self.riser.backbone.slope0, c.riser.unstretched_length)
-    self.riser_damping = riser_law.damping_coefficient(c.riser.damping_ratio, k, p.mass, c.spv.mass)
-    self.riser.damping = self.riser_damping
     self.atmosphere = Atmosphere()
     self.forces = ForceModel(
         self.m, atmosphere=self.atmosphere, canopy=self.canopy, vehicle=self.vehicle,
