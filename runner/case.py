@@ -12,7 +12,8 @@ translated to it file by file before `extends` merging; its keys also work as ov
   extends = "nominal.toml"           optional: path relative to this file; this file's keys
                                      override the base's, table by table, key by key
 
-  [run]          timestep, integrator, log_rate, end_time (optional; default: aft cover release)
+  [run]          timestep, integrator, log_rate, end_time (optional; default: aft cover release),
+                 settled_timestep, settle_after (adaptive step by phase: runner/stepping.py)
   [switches]     gravity, parachute_aero, spv_aero, apparent_mass: verification switches;
                  fixed_stage ("none", or a stage held from mortar exit on, with no filling)
   [atmosphere]   model
@@ -79,6 +80,17 @@ SCHEMA = Section({
         "integrator": Choice(default="RK4", options=("RK4", "implicitfast", "Euler")),
         "log_rate": Quantity(dim=RATE, default="200 Hz", gt=0.0, ge=1e-3),  # >= one sample per 1000 s
         "end_time": QuantityOrOff(dim=T, default=False, gt=0.0),
+        # adaptive step by phase (runner/stepping.py): false keeps the fixed step, bit for bit
+        "settled_timestep": QuantityOrOff(
+            dim=T, default=False, gt=0.0, le=0.05,
+            doc="the coarser step taken in settled descent (runner/stepping.py): a whole "
+            "multiple of run.timestep, so the fine steps after it land on the fixed-step grid; "
+            "false: every step is run.timestep"),
+        "settle_after": Quantity(
+            dim=T, default="1 s", ge=0.0, le=1000.0,
+            doc="settled descent begins no sooner than this after the last event (line "
+            "stretch, an opening, a tie break, a release, a contact...), so the riser's axial "
+            "ring-down and the swing the event started are taken at run.timestep"),
     }),
     "switches": Section({
         "gravity": Flag(default=True),
@@ -487,9 +499,29 @@ def _cross_checks(c, origins: dict, top: str, order: list | None = None,
   if c.run.log_rate > 1.0 / c.run.timestep + 1e-9:
     problems.append((where("run.log_rate", "run.timestep"), "run.log_rate",
                      f"must not exceed the step rate {1.0 / c.run.timestep:g} Hz"))
+  _step_checks(c, problems, where)
   _riser_checks(c, problems, where)
   if problems:
     raise CaseError(problems)
+
+
+def _step_checks(c, problems: list, where) -> None:
+  """run.settled_timestep: no finer than run.timestep and a whole multiple of it (the fine
+  steps taken after a settled one then land on the fixed-step grid: a time trigger, the end
+  time and the log samples fall where they fall at the fixed step)."""
+  big, fine = c.run.settled_timestep, c.run.timestep
+  if big is None:
+    return
+  ratio = big / fine
+  if ratio < 1.0 - 1e-9:
+    problems.append((where("run.settled_timestep", "run.timestep"), "run.settled_timestep",
+                     f"{big * 1e3:g} ms is finer than run.timestep ({fine * 1e3:g} ms): "
+                     "expected a coarser step, a whole multiple of run.timestep"))
+  elif abs(ratio - round(ratio)) > 1e-6 * ratio:
+    problems.append((where("run.settled_timestep", "run.timestep"), "run.settled_timestep",
+                     f"{big * 1e3:g} ms is not a whole multiple of run.timestep "
+                     f"({fine * 1e3:g} ms): expected {math.floor(ratio) * fine * 1e3:g} or "
+                     f"{math.ceil(ratio) * fine * 1e3:g} ms"))
 
 
 def _check_triangle(key: str, i, problems: list, where) -> None:

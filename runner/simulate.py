@@ -38,6 +38,7 @@ from chutedyn.runner.plausibility import Monitor
 from chutedyn.runner.case import recheck
 from chutedyn.runner.schema import CaseError
 from chutedyn.runner.sequence import CanopyRun, Sequence
+from chutedyn.runner.stepping import StepSchedule
 from chutedyn.runner.system import attach_points, expand
 from chutedyn.runner.summary import build_summary
 
@@ -206,8 +207,9 @@ class Simulation:
     self.contacts = ContactTracker()
     self._weld = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.eq_obj1id[k]): k
                   for k in range(m.neq)}
-    self._stroke: dict = {}      # canopy index -> (first step, steps, force N)
-    self._steps = 0
+    self._stroke: dict = {}      # canopy index -> (first step, steps, force N) of its stroke
+    self._steps = 0              # steps taken, counted in fine steps (runner/stepping.py)
+    self._fine_dt = m.opt.timestep
     self._hulls = [(i, m.geom(f"{cb.prefix}canopy_hull").id, self._inflated_radius(i))
                    for i, cb in enumerate(self._canopy_bodies) if cb.collision_radius is not None]
     from chutedyn.runner.triggers import Trigger
@@ -299,7 +301,7 @@ class Simulation:
     fm.apparent_on[i] = True
     run = self.runs[i]
     mo = self.mortars[i]
-    dt = m.opt.timestep
+    dt = self._fine_dt  # adaptive step: a stroke is taken at the fine step (runner/stepping.py)
     if mo is not None:
       n = mo.steps(dt)
       self._stroke[i] = (self._steps, n, mo.step_force(dt))
@@ -436,6 +438,9 @@ class Simulation:
     m, d, fm, seq = self.m, self.d, self.forces, self.sequence
     dt = m.opt.timestep
     log_every = max(1, int(round(1.0 / (c.run.log_rate * dt))))
+    # adaptive step (runner/stepping.py): steps are counted in time, in fine steps dt
+    schedule = self.schedule = StepSchedule(self)
+    log_dt, next_log, fine_steps = log_every * dt, 0.0, 0
     ends = [x for x in (c.sequence.aft_cover_release, c.run.end_time) if x is not None]
     t_end = min(ends) if ends else math.inf
     run_id = uuid.uuid4().hex
@@ -458,15 +463,19 @@ class Simulation:
             if stop.requested:
               raise KeyboardInterrupt(stop.requested)
             fm.capture = True
-            for i, (s0, n, force) in self._stroke.items():
-              fm.mortar_force[i] = force if s0 <= steps < s0 + n else 0.0
+            h = schedule.step(snap or None, d.time)  # adaptive step (runner/stepping.py)
+            if h != m.opt.timestep:                  # adaptive step
+              self._set_step(h)                      # adaptive step
+            for i, (s0, n, force) in self._stroke.items():  # s0, n in fine steps
+              fm.mortar_force[i] = force if s0 <= fine_steps < s0 + n else 0.0
             try:
               mujoco.mj_step(m, d)
             except OutsideAtmosphere as err:  # the state left any physical range
               raise Diverged(f"simulation diverged at t = {d.time:.4f} s in phase "
                              f"'{seq.phase}': {err}", d.time, seq.phase, snap) from err
             steps += 1
-            self._steps = steps
+            fine_steps += int(round(h / dt))  # adaptive step: the time taken, in fine steps
+            self._steps = fine_steps
             snap = fm.snap
             if self._hulls:
               self._size_hulls(snap)
@@ -478,10 +487,12 @@ class Simulation:
               for ev in self.contacts.update(snap["t"], snap["contact"]):
                 seq.events.append(ev)
                 new.append(ev)
+            schedule.note(new)  # adaptive step: the time of the latest event
             if log:
               hold.offer(snap)
-              if (steps - 1) % log_every == 0:
+              if snap["t"] >= next_log - 0.5 * dt:  # every log_dt of sim time (stepping)
                 self._log_state(log, snap, phase, hold.take(), scene)
+                next_log = (math.floor((snap["t"] + 0.5 * dt) / log_dt) + 1) * log_dt
               self._log_events(log, new)
             if progress is not None:
               now = time.perf_counter()
@@ -512,11 +523,14 @@ class Simulation:
         if log:
           self._log_final_state(log, scene, seq.phase)
       wall = time.perf_counter() - wall0
+      if m.opt.timestep != dt:  # adaptive step: the summary's mortar force is the fine step's
+        self._set_step(dt)
       last_event = seq.events[-1:] if status != "complete" else []
       ends = list(self.contacts.finish(snap.get("t", d.time)))  # an episode open at the end
       seq.events.extend(ends)
       summary = build_summary(self, steps=steps, wall_s=wall, status=status)
       summary["run_id"] = run_id
+      summary["stepping"] = schedule.summary()
       if error is not None:
         summary["error"] = error
       if files:
@@ -531,6 +545,13 @@ class Simulation:
       raise_after.summary = summary
       raise raise_after
     return summary
+
+  def _set_step(self, h: float) -> None:
+    """Sets the step (s) of the coming steps: the model's and the risers' (aero/riser.py uses
+    it to integrate a viscous ripstitch tear). runner/stepping.py chooses it."""
+    self.m.opt.timestep = h
+    for r in self.risers:
+      r.step = h
 
   def _size_hulls(self, snap: dict) -> None:
     """Cluster spread by contact: each canopy's collision sphere follows its inflated radius

@@ -1,0 +1,182 @@
+"""Adaptive step by phase: the step the next step takes, from the case and the sequence's state.
+
+A recovery sequence needs its fine step (run.timestep, 0.5 ms for the Queen Match) only through
+its transients: the mortar stroke, the bag's flight to line stretch, the snatch, each filling,
+a contact episode, the ring-down after each event. Between them the system descends on taut
+risers, its fastest mode the riser's axial spring (sqrt(k/mu) = 96 rad/s on the drogue riser),
+which RK4 follows to well below the descent's tolerance at a step several times coarser.
+`StepSchedule.step()` returns `run.settled_timestep` while the run is *settled* and
+`run.timestep` otherwise; with `run.settled_timestep = false` (the default) it returns
+run.timestep always, and the run is the fixed-step run, bit for bit.
+
+Settled means all of (each failing condition is a `reason`, shown by `StepSchedule.reason`):
+  phase          no canopy in its mortar stroke, in the bag (line stretch to come) or filling
+                 ("*_inflation" phases);
+  filling        no canopy's drag area still changing (an overshoot decaying after its
+                 open event: CanopyState.blend(t) is not (1, 0));
+  snatch         no canopy's snatch window open (runner/sequence.py: its peak is still being
+                 tracked, from line stretch to the first dip below 90 % of the peak);
+  slack          no deployed, attached riser slack (tension 0): a slack riser snaps taut again,
+                 a small snatch of its own;
+  contact        no riser-on-cover contact episode open (runner/contact.py);
+  recent_event   at least run.settle_after since the latest event of any kind (line stretch,
+                 opening, tie break, ripstitch, deploy, release, disreef, contact start/end):
+                 the riser's axial ring-down (damping ratio 0.05: e-folding 1 / (zeta omega)
+                 = 0.2 s on the drogue) and the swing an event starts are taken at the fine
+                 step;
+  event_ahead    no event due within the next settled step plus one fine step: a time trigger
+                 (`at`, `after` + `delay`), run.end_time, or an altitude, speed or dynamic
+                 pressure trigger (or ground impact, altitude 0) that the current rate of change
+                 reaches within two settled steps. The event is then taken at the fine step
+                 exactly as at the fixed step, because run.settled_timestep is a whole
+                 multiple of run.timestep (runner/case.py): the steps land on the same grid;
+  rotation       neither body turning more than OMEGA_DT_SETTLED rad in a settled step (half
+                 the plausibility monitor's step_too_coarse limit).
+
+Everything in the run that counted steps counts time (runner/simulate.py): the mortar stroke,
+the log samples; the RK4 work weights read m.opt.timestep; the riser's relaxation step
+(aero/riser.py Riser.step) is set with the step.
+"""
+
+from __future__ import annotations
+
+import math
+
+from chutedyn.runner.triggers import _value  # the quantity a level trigger reads
+
+#: the settled step is refused while |w| dt_settled exceeds this (rad), for either body: half
+#: the plausibility monitor's OMEGA_DT (0.1 rad), where RK4's rotation error per step is below
+#: (w dt)^5 / 120 = 3e-9 rad
+OMEGA_DT_SETTLED = 0.05
+
+#: an altitude, speed or dynamic-pressure trigger is "ahead" if the present rate of change
+#: reaches its level within this many settled steps (the rate changes little over two steps)
+LOOKAHEAD_STEPS = 2.0
+
+_UNSETTLED_PHASES = ("mortar", "bag")
+
+
+class StepSchedule:
+  """The step-size schedule of one run.
+
+  Args:
+    sim: the runner.simulate.Simulation (its case, sequence, contacts and stroke are read).
+  Attributes:
+    fine: run.timestep (s). settled: run.settled_timestep (s) or None (fixed step).
+    settle_after: run.settle_after (s).
+    reason: why the last `step()` returned the fine step ("" when it returned the settled
+      one; "fixed" when there is no settled step).
+    fine_steps, settled_steps: the steps of each size returned so far.
+    settled_time: the sim time (s) spent in settled steps.
+  """
+
+  def __init__(self, sim):
+    run = sim.case.run
+    self.sim = sim
+    self.fine = sim.m.opt.timestep  # run.timestep as the model holds it
+    self.settled = run.settled_timestep
+    self.settle_after = run.settle_after
+    self.reason = "fixed"
+    self.fine_steps = self.settled_steps = 0
+    self.settled_time = 0.0
+    self.last_event_t = 0.0
+    self._prev: dict | None = None
+
+  @property
+  def fixed(self) -> bool:
+    return self.settled is None
+
+  def note(self, events: list) -> None:
+    """Records the events raised at the last boundary (dicts with t_s)."""
+    for ev in events:
+      if ev["t_s"] > self.last_event_t:
+        self.last_event_t = ev["t_s"]
+
+  def step(self, snap: dict | None, t: float) -> float:
+    """The step (s) for the step that starts at sim time t (s), from the snapshot of the step
+    just taken (runner/forces.py snap, or None before the first step)."""
+    dt = self.fine
+    if self.settled is not None:
+      self.reason = self._unsettled(snap, t)
+      if not self.reason:
+        dt = self.settled
+      self._prev = snap
+    if dt == self.fine:
+      self.fine_steps += 1
+    else:
+      self.settled_steps += 1
+      self.settled_time += dt
+    return dt
+
+  def summary(self) -> dict:
+    """The summary's "stepping" block."""
+    return {"timestep_s": self.fine, "settled_timestep_s": self.settled,
+            "settle_after_s": self.settle_after, "fine_steps": self.fine_steps,
+            "settled_steps": self.settled_steps, "settled_time_s": self.settled_time}
+
+  # --- the conditions ------------------------------------------------------------------------
+  def _unsettled(self, snap: dict | None, t: float) -> str:
+    """The first reason the run is not settled at t, or ""."""
+    if snap is None:
+      return "start"
+    sim = self.sim
+    seq = sim.sequence
+    for c in seq.canopies:
+      if c.phase in _UNSETTLED_PHASES or c.phase.endswith("_inflation"):
+        return "phase"
+      if c.phase == "released" or c.phase == "stowed":
+        continue
+      if c.state.filling is not None and c.state.blend(t) != (1.0, 0.0):
+        return "filling"
+      if c.snatch != "closed":
+        return "snatch"
+      cs = snap["canopies"][c.index]
+      if cs["riser_on"] and cs["tension"] <= 0.0:
+        return "slack"
+    if sim.contacts.active:
+      return "contact"
+    if any(sim._steps < s0 + n for s0, n, _ in sim._stroke.values()):  # in fine steps
+      return "phase"
+    if t < self.last_event_t + self.settle_after - 1e-9:
+      return "recent_event"
+    if self._event_ahead(snap, t):
+      return "event_ahead"
+    big = self.settled
+    for body in ("spv", "parachute"):
+      w = snap[body]["omega"]
+      if math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * big > OMEGA_DT_SETTLED:
+        return "rotation"
+    return ""
+
+  def _event_ahead(self, snap: dict, t: float) -> bool:
+    seq = self.sim.sequence
+    horizon = t + self.settled + self.fine
+    if seq.end_time is not None and seq.end_time - 1e-9 <= horizon:
+      return True
+    levels = [("altitude_below", 0.0)]  # ground impact
+    for trig in seq.triggers:
+      if trig.done:
+        continue
+      e, k = trig.spec, trig.kind
+      if k == "at":
+        if e.at - 1e-9 <= horizon:
+          return True
+      elif k == "after":
+        t0 = seq.fired.get(e.after)
+        if t0 is not None and t0 + e.delay - 1e-9 <= horizon:
+          return True
+      elif k in ("altitude_below", "speed_below", "dynamic_pressure_below"):
+        levels.append((k, getattr(e, k)))
+    prev = self._prev
+    reach = LOOKAHEAD_STEPS * self.settled
+    for k, level in levels:
+      x = _value(k, snap)
+      if x <= level:
+        return True
+      rate = 0.0
+      if prev is not None and snap["t"] > prev["t"]:
+        rate = (x - _value(k, prev)) / (snap["t"] - prev["t"])
+      if x + min(rate, 0.0) * reach <= level:
+        return True
+    return False
+
