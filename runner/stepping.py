@@ -16,8 +16,11 @@ Settled means all of (each failing condition is a `reason`, shown by `StepSchedu
                  open event: CanopyState.blend(t) is not (1, 0));
   snatch         no canopy's snatch window open (runner/sequence.py: its peak is still being
                  tracked, from line stretch to the first dip below 90 % of the peak);
-  slack          no deployed, attached riser slack (tension 0): a slack riser snaps taut again,
-                 a small snatch of its own;
+  slack, snap    no slack riser (tension 0) closing to taut within the look-ahead below (a
+                 slack riser snaps taut again, a small snatch of its own), and none taut again
+                 for less than run.settle_after since it was last slack (the snap's ring-down);
+                 a riser slack and not closing (a pilot in the main's wake) is free flight of
+                 the two bodies, taken at the settled step;
   contact        no riser-on-cover contact episode open (runner/contact.py);
   recent_event   at least run.settle_after since the latest event of any kind (line stretch,
                  opening, tie break, ripstitch, deploy, release, disreef, contact start/end):
@@ -81,6 +84,7 @@ class StepSchedule:
     self.settled_time = 0.0
     self.last_event_t = 0.0
     self._prev: dict | None = None
+    self._slack_t: dict = {}  # canopy index -> the last time (s) its riser was slack
 
   @property
   def fixed(self) -> bool:
@@ -131,8 +135,16 @@ class StepSchedule:
       if c.snatch != "closed":
         return "snatch"
       cs = snap["canopies"][c.index]
-      if cs["riser_on"] and cs["tension"] <= 0.0:
-        return "slack"
+      if not cs["riser_on"]:
+        continue
+      if cs["tension"] <= 0.0:
+        self._slack_t[c.index] = t
+        # a slack riser is free flight; one closing to taut within the look-ahead is a snap
+        gap = cs["unstretched"] - cs["length"]
+        if gap <= max(cs["rate"], 0.0) * LOOKAHEAD_STEPS * self.settled:
+          return "slack"
+      elif t < self._slack_t.get(c.index, -math.inf) + self.settle_after - 1e-9:
+        return "snap"  # taut again after slack: the snap and its ring-down at the fine step
     if sim.contacts.active:
       return "contact"
     if any(sim._steps < s0 + n for s0, n, _ in sim._stroke.values()):  # in fine steps
