@@ -1,72 +1,138 @@
-"""Benchmark: campaign throughput (cases per minute) against workers, local pool and Dask.
+"""Benchmark: campaign throughput (cases per minute) against workers, step schedule, force model.
 
-Run: python benchmarks/bench_sweep.py [--cases 8] [--end-time 2] [--workers 1,2]
+Run: python benchmarks/bench_sweep.py [--cases 8] [--campaign attitude|montecarlo]
+                                      [--end-time S] [--workers 1,2] [--settled none,5]
+                                      [--force-model python|native] [--dask] [--project 10000]
 
-Runs the same sweep (the nominal case at --cases attitudes, each ending at --end-time s) into
-fresh folders: through the local process pool for each worker count, then through a 2-worker
-Dask LocalCluster (when the [dask] extra is installed). Prints cases per minute and each
-executor's ratio to the 1-worker pool. Start-up (spawning workers, importing chutedyn,
-starting the cluster) is inside the timing: it is what a user waits for.
+Runs the same sweep into fresh folders through the local process pool for each worker count
+and each step schedule (--settled: "none" = the fixed run.timestep; a number = run.settled_timestep
+in ms, runner/stepping.py), then, with --dask, through a 2-worker Dask LocalCluster. The sweep:
+`attitude` = the nominal case at --cases attitudes from 0 to 180 deg (figure4.toml's spread:
+the 180 deg cases ride the cover, with contact episodes at the fine step); `montecarlo` = the
+first --cases samples of cases/queen_match/montecarlo.toml (dispersions around nominal). Each
+case runs to --end-time, or, with --end-time 0 (the default), to its own end (aft cover release,
+16.5 s). Prints cases per minute, the ratio to the first row, and the hours for a --project
+-case campaign at that rate. Start-up (spawning workers, importing chutedyn) is inside the
+timing: it is what a user waits for.
+
+--force-model sets the case key run.force_model (issue 16: "python" | "native"), when the
+schema has it; on a tree without it, "python" (the only model) runs and "native" stops with a
+message. Results are quoted in docs/study.md ("Throughput").
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+from chutedyn.runner.case import SCHEMA
+from chutedyn.runner.schema import field_at
 from chutedyn.study.execute import run_campaign
 from chutedyn.study.sweepfile import load_sweep
 
-NOMINAL = Path(__file__).resolve().parents[1] / "cases" / "queen_match" / "nominal.toml"
+CASES = Path(__file__).resolve().parents[1] / "cases" / "queen_match"
+NOMINAL = CASES / "nominal.toml"
 
 
-def sweep_file(tmp: Path, n: int, end: float) -> Path:
-  atts = ", ".join(f'"{180.0 * i / max(n - 1, 1):g} deg"' for i in range(n))
-  p = tmp / "bench.toml"
-  p.write_text(f'name = "bench"\nbase = "{NOMINAL.as_posix()}"\n'
-               f'set = {{ "run.end_time" = "{end:g} s" }}\n'
-               f'[[matrix]]\nname = "att"\naxes = {{ "initial.attitude" = [{atts}] }}\n')
+def has_key(dotted: str) -> bool:
+  try:
+    return field_at(SCHEMA, dotted) is not None
+  except (KeyError, AttributeError, TypeError, ValueError):
+    return False
+
+
+def overrides(end: float, settled_ms: float | None, force_model: str | None) -> str:
+  items = []
+  if end > 0:
+    items.append(f'"run.end_time" = "{end:g} s"')
+  if settled_ms is not None:
+    items.append(f'"run.settled_timestep" = "{settled_ms:g} ms"')
+  if force_model is not None:
+    items.append(f'"run.force_model" = "{force_model}"')
+  return "{ " + ", ".join(items) + " }"
+
+
+def sweep_file(tmp: Path, campaign: str, n: int, end: float, settled_ms: float | None,
+               force_model: str | None) -> Path:
+  tag = "fixed" if settled_ms is None else f"settled{settled_ms:g}"
+  p = tmp / f"bench_{tag}.toml"
+  if campaign == "attitude":
+    atts = ", ".join(f'"{180.0 * i / max(n - 1, 1):g} deg"' for i in range(n))
+    p.write_text(f'name = "bench"\nbase = "{NOMINAL.as_posix()}"\n'
+                 f'set = {overrides(end, settled_ms, force_model)}\n'
+                 f'[[matrix]]\nname = "att"\naxes = {{ "initial.attitude" = [{atts}] }}\n')
+  else:
+    text = (CASES / "montecarlo.toml").read_text()
+    text = re.sub(r'^base = .*$', f'base = "{NOMINAL.as_posix()}"', text, count=1, flags=re.M)
+    text = re.sub(r'^n = \d+', f'n = {n}', text, count=1, flags=re.M)
+    text = text.replace("[montecarlo]\n", "[montecarlo]\nset = "
+                        f"{overrides(end, settled_ms, force_model)}\n", 1)
+    p.write_text(text)
   return p
 
 
-def timed(sweep, out: Path, **kw) -> float:
+def timed(sweep, out: Path, **kw) -> tuple[float, float]:
+  """(cases per minute, wall s)."""
   t0 = time.perf_counter()
   res = run_campaign(sweep, out, **kw)
   wall = time.perf_counter() - t0
-  assert res.ran == len(sweep.cases), res
-  return 60.0 * res.ran / wall
+  assert res.ran == len(sweep.cases) and res.failed == 0, res
+  return 60.0 * res.ran / wall, wall
 
 
 def main() -> None:
   ap = argparse.ArgumentParser()
   ap.add_argument("--cases", type=int, default=8)
-  ap.add_argument("--end-time", type=float, default=2.0)
+  ap.add_argument("--campaign", choices=("attitude", "montecarlo"), default="attitude")
+  ap.add_argument("--end-time", type=float, default=0.0, help="s; 0: each case's own end")
   ap.add_argument("--workers", default="1,2")
+  ap.add_argument("--settled", default="none,5",
+                  help='run.settled_timestep values in ms, "none" = fixed step')
+  ap.add_argument("--force-model", choices=("python", "native"))
+  ap.add_argument("--dask", action="store_true", help="also a 2-worker Dask LocalCluster")
+  ap.add_argument("--project", type=int, default=10000, help="campaign size to project")
   args = ap.parse_args()
+  model = args.force_model
+  if model is not None and not has_key("run.force_model"):
+    if model == "native":
+      sys.exit("run.force_model is not in this tree's case schema (issue 16, item 1: the "
+               "compiled force model): only the Python force model can be measured here")
+    model = None  # the Python callback is the only force model
+  schedules = [None if s.strip() == "none" else float(s) for s in args.settled.split(",")]
+  rates: dict[str, tuple[float, float]] = {}
   with tempfile.TemporaryDirectory() as tmp:
     tmp = Path(tmp)
-    sweep = load_sweep(sweep_file(tmp, args.cases, args.end_time))
-    rates = {}
-    for w in (int(x) for x in args.workers.split(",")):
-      rates[f"pool, {w} worker(s)"] = timed(sweep, tmp / f"pool{w}", workers=w)
-    try:
-      from dask.distributed import LocalCluster
-    except ImportError:
-      print("dask is not installed (pip install 'chutedyn[dask]'): Dask skipped")
-    else:
-      t0 = time.perf_counter()
-      with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                        dashboard_address=None) as cl:
-        start = time.perf_counter() - t0
-        rates["Dask LocalCluster, 2 workers"] = timed(sweep, tmp / "dask",
-                                                      scheduler=cl.scheduler_address)
-      print(f"(LocalCluster start-up {start:.1f} s, outside the Dask timing)")
-  ref = next(iter(rates.values()))
-  print(f"{args.cases} cases of {args.end_time:g} s sim each")
-  for k, r in rates.items():
-    print(f"  {k:30s} {r:7.1f} cases/min   {r / ref:5.2f} x")
+    for big in schedules:
+      sweep = load_sweep(sweep_file(tmp, args.campaign, args.cases, args.end_time, big, model))
+      step = "fixed 0.5 ms" if big is None else f"0.5 ms / settled {big:g} ms"
+      for w in (int(x) for x in args.workers.split(",")):
+        key = f"pool, {w} worker(s), {step}"
+        rates[key] = timed(sweep, tmp / f"pool{w}_{big}", workers=w)
+        print(f"  {key}: {rates[key][0]:.1f} cases/min", flush=True)
+      if args.dask:
+        try:
+          from dask.distributed import LocalCluster
+        except ImportError:
+          print("dask is not installed (pip install 'chutedyn[dask]'): Dask skipped")
+          continue
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cl:
+          rates[f"Dask LocalCluster, 2 workers, {step}"] = timed(
+              sweep, tmp / f"dask_{big}", scheduler=cl.scheduler_address)
+  ref = next(iter(rates.values()))[0]
+  end = f"{args.end_time:g} s" if args.end_time > 0 else "its own end"
+  load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+  print(f"{args.cases} {args.campaign} cases, each to {end}; force model "
+        f"{args.force_model or 'python'}; {os.cpu_count()} CPUs, load average {load:.1f}")
+  print(f"  {'executor, step':48s} {'cases/min':>10s} {'ratio':>6s} {'wall s':>7s} "
+        f"{args.project}-case campaign")
+  for k, (r, wall) in rates.items():
+    print(f"  {k:48s} {r:10.2f} {r / ref:5.2f}x {wall:7.1f} {args.project / r / 60:8.1f} h")
 
 
 if __name__ == "__main__":
