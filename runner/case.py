@@ -87,10 +87,10 @@ SCHEMA = Section({
             "multiple of run.timestep, so the fine steps after it land on the fixed-step grid; "
             "false: every step is run.timestep"),
         "settle_after": Quantity(
-            dim=T, default="1 s", ge=0.0, le=1000.0,
+            dim=T, default="0.5 s", ge=0.0, le=1000.0,
             doc="settled descent begins no sooner than this after the last event (line "
-            "stretch, an opening, a tie break, a release, a contact...), so the riser's axial "
-            "ring-down and the swing the event started are taken at run.timestep"),
+            "stretch, an opening, a tie break, a release, a contact...): the riser's axial "
+            "ring-down (2.4 e-foldings on the drogue) is taken at run.timestep"),
     }),
     "switches": Section({
         "gravity": Flag(default=True),

@@ -22,11 +22,12 @@ Settled means all of (each failing condition is a `reason`, shown by `StepSchedu
                  a riser slack and not closing (a pilot in the main's wake) is free flight of
                  the two bodies, taken at the settled step;
   contact        no riser-on-cover contact episode open (runner/contact.py);
-  recent_event   at least run.settle_after since the latest event of any kind (line stretch,
-                 opening, tie break, ripstitch, deploy, release, disreef, contact start/end):
-                 the riser's axial ring-down (damping ratio 0.05: e-folding 1 / (zeta omega)
-                 = 0.2 s on the drogue) and the swing an event starts are taken at the fine
-                 step;
+  recent_event   at least run.settle_after (0.5 s by default) since the latest event of any
+                 kind (line stretch, opening, tie break, ripstitch, deploy, release, disreef,
+                 contact start/end): the riser's axial ring-down (damping ratio 0.05:
+                 e-folding 1 / (zeta omega) = 0.21 s on the drogue) is taken at the fine step.
+                 Insurance more than need: on the nominal case settle_after = 0 changes no
+                 peak and the descent by < 1e-6 (docs/verification.md);
   event_ahead    no event due within the next settled step plus one fine step: a time trigger
                  (`at`, `after` + `delay`), run.end_time, or an altitude, speed or dynamic
                  pressure trigger (or ground impact, altitude 0) that the current rate of change

@@ -17,6 +17,7 @@ from chutedyn.runner.stepping import StepSchedule
 from tests.conftest import NOMINAL, write_case
 
 FINE, SETTLED = 0.5e-3, 5e-3
+SETTLE_AFTER = 0.5  # run.settle_after's default
 
 
 class _Traced(StepSchedule):
@@ -67,16 +68,16 @@ def test_settled_step_keeps_the_fixed_step_peaks_and_descent(nominal_run, settle
   assert [e["name"] for e in s["events"]] == [e["name"] for e in fixed["events"]]
   for a, b in zip(s["events"], fixed["events"]):
     assert a["t_s"] == pytest.approx(b["t_s"], abs=1e-9)
-  # it did take the coarse step: 14 of the 16.5 s (the rest: 0-1.3 s and 6-7.1 s, 4850 fine)
+  # it did take the coarse step: 15 of the 16.5 s (the rest: 0-0.82 s and 6-6.6 s, fine)
   st = s["stepping"]
-  assert st["settled_time_s"] > 13.0
+  assert st["settled_time_s"] > 14.0
   assert st["fine_steps"] + st["settled_steps"] == s["steps"] < fixed["steps"] / 4
 
 
 def test_fine_step_through_the_start_and_the_disreef(settled_run):
   """The schedule's output around the events (nominal: reefed open at 0.3205 s after the mortar,
   line stretch, ties and snatch; disreef at 6 s; full open 0.0985 s later at t_f = n D0 / v).
-  From mortar fire to the reefed opening + settle_after (1 s) every step is fine. Before the
+  From mortar fire to the reefed opening + settle_after (0.5 s) every step is fine. Before the
   disreef the run is settled; the disreef is an `at` trigger, so the fine step comes back once
   the next settled step would end within one fine step of 6 s (t >= 6 - 5.5 ms), the disreef
   is taken at the boundary t = 6.000 exactly (the fixed-step grid: 5 ms is 10 fine steps), and
@@ -84,19 +85,19 @@ def test_fine_step_through_the_start_and_the_disreef(settled_run):
   s, trace = settled_run
   ev = {e["name"]: e["t_s"] for e in s["events"]}
   assert ev["disreef"] == pytest.approx(6.0, abs=1e-9)
-  early = [dt for t, dt, _ in trace if t < ev["reefed_open"] + 1.0 - 1e-9]
+  early = [dt for t, dt, _ in trace if t < ev["reefed_open"] + SETTLE_AFTER - 1e-9]
   assert early and all(dt == FINE for dt in early)
   before = [(t, dt) for t, dt, _ in trace if 5.0 < t < 6.0 - SETTLED - FINE - 1e-9]
   assert before and all(dt == SETTLED for _, dt in before)
   around = [(t, dt, why) for t, dt, why in trace if 6.0 - SETTLED - FINE + 1e-9 <= t
-            < ev["full_open"] + 1.0 - 1e-9]
+            < ev["full_open"] + SETTLE_AFTER - 1e-9]
   assert all(dt == FINE for _, dt, _ in around)
   assert {why for t, _, why in around if t < 6.0 - 1e-9} == {"event_ahead"}
   # the step that ends at the disreef boundary is a fine one, starting at 6 s - 0.5 ms
   last = max((t, dt) for t, dt, _ in trace if t < 6.0 - 1e-9)
   assert last[0] == pytest.approx(6.0 - FINE, abs=1e-9) and last[1] == FINE
   after = [t for t, dt, _ in trace if t > 6.0 and dt == SETTLED]
-  assert after[0] == pytest.approx(ev["full_open"] + 1.0, abs=FINE)
+  assert after[0] == pytest.approx(ev["full_open"] + SETTLE_AFTER, abs=FINE)
 
 
 def test_steady_descent_at_the_settled_step_meets_the_terminal_speed(tmp_path):
