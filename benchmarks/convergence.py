@@ -2,6 +2,7 @@
 
 Run: python benchmarks/convergence.py [--case FILE] [--dt 1e-3] [--runs LIST] [--end-time S]
                                       [--settle-after S] [--json OUT.json] [--markdown]
+                                      [--keep DIR]
 
 Without --runs: the case at dt, dt/2, dt/4 (1, 0.5, 0.25 ms by default), fixed steps, as the
 first study (docs/verification.md). --runs lists the runs, each FINE_MS or FINE_MS/SETTLED_MS
@@ -62,10 +63,15 @@ def run_at(case_file: Path, dt: float, tmp: Path, settled: float | None = None,
   if end_time is not None:
     case.run.end_time = end_time
   recheck(case)
-  out = tmp / f"dt_{dt * 1e6:.0f}us_{(settled or 0) * 1e6:.0f}us"
-  w0 = time.perf_counter()
-  summary = Simulation(case).run(out)
-  wall = time.perf_counter() - w0
+  out = tmp / (f"{case.name}_dt_{dt * 1e6:.0f}us_{(settled or 0) * 1e6:.0f}us_end_"
+               f"{end_time or 0:g}_after_{case.run.settle_after:g}")
+  if (out / "summary.json").exists():  # --keep: a run kept from before
+    summary = json.loads((out / "summary.json").read_text())
+    wall = summary["wall_s"]
+  else:
+    w0 = time.perf_counter()
+    summary = Simulation(case).run(out)
+    wall = time.perf_counter() - w0
   log = read_mcap(out / "run.mcap")
   return {"dt": dt, "settled": settled, "summary": summary, "log": log, "wall_s": wall}
 
@@ -164,6 +170,9 @@ def main() -> None:
   ap.add_argument("--settle-after", type=float, help="run.settle_after (s)")
   ap.add_argument("--json", type=Path, help="also write the figures here")
   ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
+  ap.add_argument("--keep", type=Path, help="keep the runs in this folder and reuse those "
+                  "already there (a fixed-step reference is run once; delete the folder after "
+                  "a code change that moves results)")
   args = ap.parse_args()
   plan = parse_runs(args.runs) if args.runs else [(args.dt / k, None) for k in (1, 2, 4)]
   fixed = [p for p in plan if p[1] is None]
@@ -171,9 +180,10 @@ def main() -> None:
     ap.error("--runs needs one fixed-step run (FINE_MS alone): the reference")
   ref_plan = min(fixed)
   with tempfile.TemporaryDirectory() as tmp:
+    where = args.keep or Path(tmp)
     runs = []
     for fine, big in plan:
-      runs.append(run_at(args.case, fine, Path(tmp), big, args.end_time, args.settle_after))
+      runs.append(run_at(args.case, fine, where, big, args.end_time, args.settle_after))
       print(f"  ran {label(fine, big)}: {runs[-1]['wall_s']:.1f} s wall", flush=True)
   ref = runs[plan.index(ref_plan)]
   rows = compare(runs, ref)

@@ -34,8 +34,15 @@ Settled means all of (each failing condition is a `reason`, shown by `StepSchedu
                  reaches within two settled steps. The event is then taken at the fine step
                  exactly as at the fixed step, because run.settled_timestep is a whole
                  multiple of run.timestep (runner/case.py): the steps land on the same grid;
-  rotation       neither body turning more than OMEGA_DT_SETTLED rad in a settled step (half
-                 the plausibility monitor's step_too_coarse limit).
+  rotation       no body (the vehicle, any canopy) turning more than OMEGA_DT_SETTLED rad in
+                 a settled step (half the plausibility monitor's step_too_coarse limit).
+Settled, the step is run.settled_timestep, or less while a MuJoCo soft constraint is in use
+(a weld that stows a pack or a part, a contact): the largest whole multiple of run.timestep
+within half the constraint's time constant (reason "constraint"; `_constrained`). MuJoCo would
+otherwise stiffen nothing but soften the constraint to a time constant of 2 dt: measured on the
+full sequence (fine step 0.25 ms), the packs' 2 ms welds at a 5 ms step moved the SPV 0.6 m and
+0.86 deg from the fixed-step run in 10 s of drogue flight; at the 1 ms this rule takes, < 0.1 mm
+and 0.001 deg (14,284 steps instead of 40,000).
 
 Everything in the run that counted steps counts time (runner/simulate.py): the mortar stroke,
 the log samples; the RK4 work weights read m.opt.timestep; the riser's relaxation step
@@ -104,7 +111,7 @@ class StepSchedule:
     if self.settled is not None:
       self.reason = self._unsettled(snap, t)
       if not self.reason:
-        dt = self.settled
+        dt = self._constrained(self.settled)
       self._prev = snap
     if dt == self.fine:
       self.fine_steps += 1
@@ -118,6 +125,27 @@ class StepSchedule:
     return {"timestep_s": self.fine, "settled_timestep_s": self.settled,
             "settle_after_s": self.settle_after, "fine_steps": self.fine_steps,
             "settled_steps": self.settled_steps, "settled_time_s": self.settled_time}
+
+  def _constrained(self, big: float) -> float:
+    """The settled step (s), or the largest whole multiple of the fine step that MuJoCo's soft
+    constraints in use (the welds of stowed packs and parts, contacts) take as at the fine step:
+    MuJoCo raises a constraint's time constant to 2 dt when it is below that (its refsafe rule),
+    so a 2 ms weld (models/mjcf.py) at a 5 ms step would be a 10 ms one: a softer stow, not a
+    coarser integration of the same model."""
+    m, d = self.sim.m, self.sim.d
+    tc = math.inf
+    for k in range(m.neq):
+      if d.eq_active[k] and m.eq_solref[k, 0] > 0.0:
+        tc = min(tc, float(m.eq_solref[k, 0]))
+    if d.ncon:
+      ref = d.contact.solref[:d.ncon, 0]
+      ref = ref[ref > 0.0]
+      if ref.size:
+        tc = min(tc, float(ref.min()))
+    if big <= 0.5 * tc + 1e-12:
+      return big
+    self.reason = "constraint"  # settled, at a step the constraints allow
+    return max(1, math.floor(0.5 * tc / self.fine + 1e-9)) * self.fine
 
   # --- the conditions ------------------------------------------------------------------------
   def _unsettled(self, snap: dict | None, t: float) -> str:
@@ -155,8 +183,8 @@ class StepSchedule:
     if self._event_ahead(snap, t):
       return "event_ahead"
     big = self.settled
-    for body in ("spv", "parachute"):
-      w = snap[body]["omega"]
+    rates = [snap["spv"]["omega"]] + [cs["omega"] for cs in snap["canopies"]]
+    for w in rates:
       if math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * big > OMEGA_DT_SETTLED:
         return "rotation"
     return ""

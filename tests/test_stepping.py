@@ -147,10 +147,15 @@ aft_cover_release = false
   assert spv["speed_m_s"] == pytest.approx(vt * (1 + e0 + 1.5 * e0 ** 2), rel=5e-4)
 
 
-def _fake(triggers=(), end_time=None, last_event=0.0):
-  """A Simulation stand-in with no canopies: only the event look-ahead and the timers act."""
+def _fake(triggers=(), end_time=None, last_event=0.0, welds=()):
+  """A Simulation stand-in with no canopies: only the event look-ahead, the timers and the
+  constraints act. welds: [(time constant s, active)]."""
+  import numpy as np
   sim = NS(case=NS(run=NS(timestep=FINE, settled_timestep=SETTLED, settle_after=1.0)),
-           m=NS(opt=NS(timestep=FINE)), contacts=NS(active=False), _stroke={}, _steps=0,
+           m=NS(opt=NS(timestep=FINE), neq=len(welds),
+                eq_solref=np.array([[tc, 1.0] for tc, _ in welds]).reshape(-1, 2)),
+           d=NS(ncon=0, eq_active=[on for _, on in welds]),
+           contacts=NS(active=False), _stroke={}, _steps=0,
            sequence=NS(canopies=[], triggers=list(triggers), end_time=end_time, fired={}))
   sch = StepSchedule(sim)
   sch.last_event_t = last_event
@@ -159,6 +164,7 @@ def _fake(triggers=(), end_time=None, last_event=0.0):
 
 def _snap(t, z, speed=50.0, q=1000.0):
   return {"t": t, "spv": {"pos": [0.0, 0.0, z], "speed": speed, "q": q, "omega": [0.0] * 3},
+          "canopies": [],
           "parachute": {"omega": [0.0] * 3}}
 
 
@@ -185,6 +191,17 @@ def test_look_ahead_to_a_time_trigger_and_the_settle_timer():
   assert sch.step(_snap(10.2, 3000.0), 10.2) == SETTLED
   sch = _fake(end_time=10.004)
   assert sch.step(_snap(10.0, 3000.0), 10.0) == FINE
+
+
+def test_a_weld_in_use_caps_the_settled_step():
+  """MuJoCo softens a constraint whose time constant is below 2 dt to 2 dt. A 2 ms weld (a
+  stowed pack, models/mjcf.py) keeps its stiffness up to dt = 1 ms = 2 fine steps: that is the
+  settled step while it is active; an inactive one (the pack deployed) caps nothing."""
+  sch = _fake(welds=[(0.002, True), (0.02, True)])
+  assert sch.step(_snap(10.0, 3000.0), 10.0) == pytest.approx(2 * FINE)
+  assert sch.reason == "constraint"
+  sch = _fake(welds=[(0.002, False), (0.02, True)])
+  assert sch.step(_snap(10.0, 3000.0), 10.0) == SETTLED and sch.reason == ""
 
 
 @pytest.mark.parametrize("value, words", [
