@@ -1,12 +1,12 @@
 """Benchmark: campaign throughput (cases per minute) against workers, step schedule, force model.
 
 Run: python benchmarks/bench_sweep.py [--cases 8] [--campaign attitude|montecarlo]
-                                      [--end-time S] [--workers 1,2] [--settled none,5]
+                                      [--end-time S] [--workers 1,2] [--settled none,5,0.25/5]
                                       [--force-model python|native] [--dask] [--project 10000]
 
 Runs the same sweep into fresh folders through the local process pool for each worker count
 and each step schedule (--settled: "none" = the fixed run.timestep; a number = run.settled_timestep
-in ms, runner/stepping.py), then, with --dask, through a 2-worker Dask LocalCluster. The sweep:
+in ms, runner/stepping.py; "0.25/5": run.timestep 0.25 ms with it), then, with --dask, through a 2-worker Dask LocalCluster. The sweep:
 `attitude` = the nominal case at --cases attitudes from 0 to 180 deg (figure4.toml's spread:
 the 180 deg cases ride the cover, with contact episodes at the fine step); `montecarlo` = the
 first --cases samples of cases/queen_match/montecarlo.toml (dispersions around nominal). Each
@@ -46,8 +46,11 @@ def has_key(dotted: str) -> bool:
     return False
 
 
-def overrides(end: float, settled_ms: float | None, force_model: str | None) -> str:
+def overrides(end: float, settled_ms: float | None, force_model: str | None,
+              fine_ms: float | None = None) -> str:
   items = []
+  if fine_ms is not None:
+    items.append(f'"run.timestep" = "{fine_ms:g} ms"')
   if end > 0:
     items.append(f'"run.end_time" = "{end:g} s"')
   if settled_ms is not None:
@@ -58,20 +61,20 @@ def overrides(end: float, settled_ms: float | None, force_model: str | None) -> 
 
 
 def sweep_file(tmp: Path, campaign: str, n: int, end: float, settled_ms: float | None,
-               force_model: str | None) -> Path:
-  tag = "fixed" if settled_ms is None else f"settled{settled_ms:g}"
+               force_model: str | None, fine_ms: float | None = None) -> Path:
+  tag = ("fixed" if settled_ms is None else f"settled{settled_ms:g}") + f"_{fine_ms or 0:g}"
   p = tmp / f"bench_{tag}.toml"
   if campaign == "attitude":
     atts = ", ".join(f'"{180.0 * i / max(n - 1, 1):g} deg"' for i in range(n))
     p.write_text(f'name = "bench"\nbase = "{NOMINAL.as_posix()}"\n'
-                 f'set = {overrides(end, settled_ms, force_model)}\n'
+                 f'set = {overrides(end, settled_ms, force_model, fine_ms)}\n'
                  f'[[matrix]]\nname = "att"\naxes = {{ "initial.attitude" = [{atts}] }}\n')
   else:
     text = (CASES / "montecarlo.toml").read_text()
     text = re.sub(r'^base = .*$', f'base = "{NOMINAL.as_posix()}"', text, count=1, flags=re.M)
     text = re.sub(r'^n = \d+', f'n = {n}', text, count=1, flags=re.M)
     text = text.replace("[montecarlo]\n", "[montecarlo]\nset = "
-                        f"{overrides(end, settled_ms, force_model)}\n", 1)
+                        f"{overrides(end, settled_ms, force_model, fine_ms)}\n", 1)
     p.write_text(text)
   return p
 
@@ -92,7 +95,8 @@ def main() -> None:
   ap.add_argument("--end-time", type=float, default=0.0, help="s; 0: each case's own end")
   ap.add_argument("--workers", default="1,2")
   ap.add_argument("--settled", default="none,5",
-                  help='run.settled_timestep values in ms, "none" = fixed step')
+                  help='schedules, each [FINE_MS/]SETTLED_MS or [FINE_MS/]none (fixed step); '
+                  'FINE_MS sets run.timestep (default: the case\'s, 0.5 ms)')
   ap.add_argument("--force-model", choices=("python", "native"))
   ap.add_argument("--dask", action="store_true", help="also a 2-worker Dask LocalCluster")
   ap.add_argument("--project", type=int, default=10000, help="campaign size to project")
@@ -103,16 +107,21 @@ def main() -> None:
       sys.exit("run.force_model is not in this tree's case schema (issue 16, item 1: the "
                "compiled force model): only the Python force model can be measured here")
     model = None  # the Python callback is the only force model
-  schedules = [None if s.strip() == "none" else float(s) for s in args.settled.split(",")]
+  schedules = []
+  for item in args.settled.split(","):
+    fine, _, big = item.strip().rpartition("/")
+    schedules.append((float(fine) if fine else None, None if big == "none" else float(big)))
   rates: dict[str, tuple[float, float]] = {}
   with tempfile.TemporaryDirectory() as tmp:
     tmp = Path(tmp)
-    for big in schedules:
-      sweep = load_sweep(sweep_file(tmp, args.campaign, args.cases, args.end_time, big, model))
-      step = "fixed 0.5 ms" if big is None else f"0.5 ms / settled {big:g} ms"
+    for fine, big in schedules:
+      sweep = load_sweep(sweep_file(tmp, args.campaign, args.cases, args.end_time, big, model,
+                                    fine))
+      f = f"{fine:g} ms" if fine else "0.5 ms"
+      step = f"fixed {f}" if big is None else f"{f} / settled {big:g} ms"
       for w in (int(x) for x in args.workers.split(",")):
         key = f"pool, {w} worker(s), {step}"
-        rates[key] = timed(sweep, tmp / f"pool{w}_{big}", workers=w)
+        rates[key] = timed(sweep, tmp / f"pool{w}_{fine}_{big}", workers=w)
         print(f"  {key}: {rates[key][0]:.1f} cases/min", flush=True)
       if args.dask:
         try:
@@ -123,7 +132,7 @@ def main() -> None:
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                           dashboard_address=None) as cl:
           rates[f"Dask LocalCluster, 2 workers, {step}"] = timed(
-              sweep, tmp / f"dask_{big}", scheduler=cl.scheduler_address)
+              sweep, tmp / f"dask_{fine}_{big}", scheduler=cl.scheduler_address)
   ref = next(iter(rates.values()))[0]
   end = f"{args.end_time:g} s" if args.end_time > 0 else "its own end"
   load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
