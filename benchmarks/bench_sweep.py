@@ -11,8 +11,10 @@ in ms, runner/stepping.py; "0.25/5": run.timestep 0.25 ms with it), then, with -
 the 180 deg cases ride the cover, with contact episodes at the fine step); `montecarlo` = the
 first --cases samples of cases/queen_match/montecarlo.toml (dispersions around nominal). Each
 case runs to --end-time, or, with --end-time 0 (the default), to its own end (aft cover release,
-16.5 s). Prints cases per minute, the ratio to the first row, and the hours for a --project
--case campaign at that rate. Start-up (spawning workers, importing chutedyn) is inside the
+16.5 s). Prints cases per minute, the ratio to the first row, the workers' CPU seconds per
+case (getrusage of the finished pool processes: what a case costs whatever else the machine
+runs), and the hours for a --project-case campaign at that rate and on 2 idle cores (2 workers,
+each case costing its CPU seconds). Start-up (spawning workers, importing chutedyn) is inside the
 timing: it is what a user waits for.
 
 --force-model sets the case key run.force_model (issue 16: "python" | "native"), when the
@@ -79,13 +81,22 @@ def sweep_file(tmp: Path, campaign: str, n: int, end: float, settled_ms: float |
   return p
 
 
-def timed(sweep, out: Path, **kw) -> tuple[float, float]:
-  """(cases per minute, wall s)."""
-  t0 = time.perf_counter()
+def _child_cpu() -> float:
+  """CPU seconds (user + system) of this process's finished children: the pool's workers,
+  once the pool has shut down."""
+  import resource
+  r = resource.getrusage(resource.RUSAGE_CHILDREN)
+  return r.ru_utime + r.ru_stime
+
+
+def timed(sweep, out: Path, **kw) -> tuple[float, float, float]:
+  """(cases per minute, wall s, worker CPU s per case; nan for Dask's workers)."""
+  t0, c0 = time.perf_counter(), _child_cpu()
   res = run_campaign(sweep, out, **kw)
   wall = time.perf_counter() - t0
+  cpu = (_child_cpu() - c0) / max(res.ran, 1) if "scheduler" not in kw else float("nan")
   assert res.ran == len(sweep.cases) and res.failed == 0, res
-  return 60.0 * res.ran / wall, wall
+  return 60.0 * res.ran / wall, wall, cpu
 
 
 def main() -> None:
@@ -111,7 +122,7 @@ def main() -> None:
   for item in args.settled.split(","):
     fine, _, big = item.strip().rpartition("/")
     schedules.append((float(fine) if fine else None, None if big == "none" else float(big)))
-  rates: dict[str, tuple[float, float]] = {}
+  rates: dict[str, tuple[float, float, float]] = {}
   with tempfile.TemporaryDirectory() as tmp:
     tmp = Path(tmp)
     for fine, big in schedules:
@@ -139,9 +150,11 @@ def main() -> None:
   print(f"{args.cases} {args.campaign} cases, each to {end}; force model "
         f"{args.force_model or 'python'}; {os.cpu_count()} CPUs, load average {load:.1f}")
   print(f"  {'executor, step':48s} {'cases/min':>10s} {'ratio':>6s} {'wall s':>7s} "
-        f"{args.project}-case campaign")
-  for k, (r, wall) in rates.items():
-    print(f"  {k:48s} {r:10.2f} {r / ref:5.2f}x {wall:7.1f} {args.project / r / 60:8.1f} h")
+        f"{'CPU s/case':>10s}  {args.project}-case campaign: at this rate; on 2 idle cores")
+  for k, (r, wall, cpu) in rates.items():
+    idle = args.project * cpu / 2 / 3600  # two workers, each busy only with its cases
+    print(f"  {k:48s} {r:10.2f} {r / ref:5.2f}x {wall:7.1f} {cpu:10.2f}  "
+          f"{args.project / r / 60:8.1f} h; {idle:6.1f} h")
 
 
 if __name__ == "__main__":
