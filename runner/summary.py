@@ -19,7 +19,9 @@ Keys (SI units, named in each key):
           the attenuators are a visible part of it),
   warnings [{code, t_s, message}] and diagnostics {...}: the plausibility monitor
           (runner/plausibility.py; empty warnings when the run is clean),
-  steps, wall_s, sim_s_per_wall_s, versions.
+  steps, wall_s, sim_s_per_wall_s, versions;
+  stepping {timestep_s, settled_timestep_s, settle_after_s, fine_steps, settled_steps,
+          settled_time_s} (runner/stepping.py; added by runner/simulate.py).
 `pflanz` is Knacke's estimate for each filling (aero/opening.py), with m the whole system's
 mass, v0 the speed of its centre of mass and rho the air density at the parachute at the start
 of filling, t_f the simulated filling time (which Knacke's n D0 / v computes from the canopy's
