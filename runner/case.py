@@ -629,6 +629,8 @@ def _validated(doc: dict, origins: dict, top: str, order: list, formats: dict):
     case.switches = validate({}, SCHEMA.fields["switches"], origins, top)
   if case.atmosphere is None:
     case.atmosphere = validate({}, SCHEMA.fields["atmosphere"], origins, top)
+  if not case.canopies:  # an empty [canopies] table: nothing below has a first canopy
+    raise CaseError([(origins.get("canopies", top), "canopies", "at least one canopy is needed")])
   normalise(case)
   legacy_views(case)
   _cross_checks(case, origins, top, order, legacy=_speaks_legacy(formats))

@@ -53,10 +53,13 @@ def test_a_value_changed_after_loading_is_validated_when_it_runs():
   c.riser.damping_ratio = -1.0
   with pytest.raises(chutedyn.CaseError) as err:
     chutedyn.run(c)
-  assert err.value.problems[0][1] == "riser.damping_ratio" and "changed after" in str(err.value)
+  # written through the single-drogue view, named by the system key it is (the case is in the
+  # system format)
+  assert err.value.problems[0][1] == "canopies.drogue.riser.damping_ratio"
+  assert "changed after" in str(err.value)
   c = chutedyn.load_case("queen_match/nominal")
   c.sequence.disreef = 20.0  # valid alone, but after aft cover release (16.5 s): a cross check
-  with pytest.raises(chutedyn.CaseError, match="must come after sequence.disreef"):
+  with pytest.raises(chutedyn.CaseError, match="must come after events.disreef.at"):
     chutedyn.run(c)
 
 

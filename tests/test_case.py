@@ -81,12 +81,10 @@ def test_missing_table(tmp_path):
   p = tmp_path / "standalone.toml"
   text = NOMINAL.read_text()
   # a stage may be left out (a canopy without reefing); the riser may not
-  start = text.index("[riser]")
-  end = text.index("[riser.break_ties]")
-  p.write_text(text[:start] + text[end:].replace("[riser.break_ties]", "[riser_ties]", 1)
-               .split("[riser_ties]")[0])
+  start = text.index("[canopies.drogue.riser]")
+  p.write_text(text[:start])  # the riser and its attenuators are the file's last tables
   problems, msg = _problems(p)
-  assert [k for _, k, _ in problems] == ["riser"]
+  assert [k for _, k, _ in problems] == ["canopies.drogue.riser"]
   assert "missing table" in msg and str(p.resolve()) in msg
 
 

@@ -65,13 +65,14 @@ def test_check_prints_value_unit_and_origin(capsys):
   out = capsys.readouterr().out
   assert rc == 0
   rows = {ln.split()[0]: ln for ln in out.splitlines()[2:]}
-  # 40 ft = 12.192 m exactly; origin --set
-  assert "12.192 m" in rows["riser.unstretched_length"] and "'40 ft'" in rows[
-      "riser.unstretched_length"] and "[--set]" in rows["riser.unstretched_length"]
-  assert "[--set]" in rows["riser.damping_ratio"] and " 0.1 " in rows["riser.damping_ratio"]
+  # 40 ft = 12.192 m exactly; origin --set. The case is in the system format, so its rows
+  # name the system keys the single-drogue --set keys mean (the first canopy's riser).
+  length, damping = "canopies.drogue.riser.unstretched_length", "canopies.drogue.riser.damping_ratio"
+  assert "12.192 m" in rows[length] and "'40 ft'" in rows[length] and "[--set]" in rows[length]
+  assert "[--set]" in rows[damping] and " 0.1 " in rows[damping]
   # 90 deg set by attitude_90.toml, the rest by the nominal case it extends; defaults named
   assert "1.5708 rad" in rows["initial.attitude"] and "attitude_90.toml" in rows["initial.attitude"]
-  assert "nominal.toml" in rows["spv.mass"] and "453.592 kg" in rows["spv.mass"]
+  assert "nominal.toml" in rows["vehicle.mass"] and "453.592 kg" in rows["vehicle.mass"]
   assert "(default)" in rows["switches.gravity"]
 
 
