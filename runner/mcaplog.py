@@ -29,9 +29,13 @@ nanoseconds from mortar fire (t = 0 at 0 ns); Foxglove's Plot panel shows them o
   /tf                            foxglove.FrameTransform, world -> spv and world -> parachute;
                                  its `timestamp` is the sim time.
   /log                           foxglove.Log: every event as a line for Foxglove's Log panel.
-  /scene                         foxglove.SceneUpdate: hull, aft cover, canopy (scaled with its
-                                 drag area) and the riser along its tendon path
+  /scene                         foxglove.SceneUpdate: hull, aft cover, parts, every canopy
+                                 (each scaled with its own drag area) and every riser
                                  (runner/scene.py).
+  /NAME/state, /NAME/aero,       the same three for each canopy after the first (instance
+  /NAME/riser                    name NAME: pilot, main, main_1 ...; canopy_topics); /NAME/riser
+                                 has the anchor-to-confluence angle to the SPV axis and no
+                                 wrap flag (only the first riser wraps the aft cover).
 /riser, /loads and /contact also carry the largest load since the previous sample
 (tension_max_N, attach_force_max_N, normal_force_max_N; runner/peakhold.py). Every sample is
 written together; the last one is the final state at the end event.
@@ -119,6 +123,19 @@ TOPICS = {
     "/log": LOG, "/scene": SCENE_UPDATE,
 }
 
+#: topic names a later canopy may not take (they are the first canopy's and the vehicle's)
+RESERVED_NAMES = ("spv", "parachute", "riser", "contact", "phase", "loads", "state", "events",
+                  "tf", "log", "scene")
+
+
+def canopy_topics(names) -> dict:
+  """{topic: schema} of the canopies after the first: /NAME/state, /NAME/aero, /NAME/riser."""
+  out = {}
+  for n in names:
+    out.update({f"/{n}/state": BODY_STATE, f"/{n}/aero": AERO, f"/{n}/riser": RISER})
+  return out
+
+
 #: uncompressed chunk size (bytes): a chunk also closes every `flush_period` of sim time
 CHUNK_SIZE = 256 * 1024
 #: sim time (s) between forced chunk flushes: a SIGKILL loses at most this much of the log
@@ -132,12 +149,14 @@ class McapLog:
     out: output file path, or a binary file object opened for writing (closed by close()).
     library: writer identification, e.g. "chutedyn 0.1.0; mujoco 4.0.1".
     flush_period: sim time (s) after which the open chunk is written out and the file flushed.
+    extra_topics: {topic: schema} registered after TOPICS (the later canopies' canopy_topics).
   Every channel's log times are non-decreasing: a message stamped earlier than the last one on
   its channel (an event found after the step that crossed it) is logged at that last time and
   keeps its own time in `t_s`. CRCs cover every chunk, the data section and the summary.
   """
 
-  def __init__(self, out, library: str, flush_period: float = FLUSH_PERIOD):
+  def __init__(self, out, library: str, flush_period: float = FLUSH_PERIOD,
+               extra_topics: dict | None = None):
     # buffered: the writer reuses its record buffer, which an unbuffered file would write late
     self._f = open(out, "wb") if isinstance(out, (str, Path)) else out
     self._w = Writer(self._f, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
@@ -145,7 +164,7 @@ class McapLog:
     self._w.start(profile="", library=library)
     self._ch = {}
     schema_ids = {}
-    for topic, schema in TOPICS.items():
+    for topic, schema in {**TOPICS, **(extra_topics or {})}.items():
       name = schema["title"]
       if name not in schema_ids:
         schema_ids[name] = self._w.register_schema(

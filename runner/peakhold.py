@@ -8,6 +8,7 @@ previous logged sample (that sample excluded, this one included) and the time of
   /riser  tension_max_N, tension_max_t_s          riser tension (N)
   /loads  attach_force_max_N, attach_force_max_t_s   riser load on the SPV attach point (N)
   /contact normal_force_max_N                      riser normal force on the SPV (N)
+  /NAME/riser tension_max_N, tension_max_t_s      each later canopy's riser tension (N)
 
 The values are those of the same start-of-step snapshots and riser events (a tie's breaking
 tension) that runner/sequence.py takes its peaks from, so the largest tension_max_N of a run
@@ -28,7 +29,13 @@ class PeakHold:
   """Largest value of each HELD load since the last `take()`, with its time."""
 
   def __init__(self):
-    self._max = {name: (float("-inf"), None) for name, _ in HELD}
+    self._max = self._empty()
+
+  @staticmethod
+  def _empty() -> dict:
+    out = {name: (float("-inf"), None) for name, _ in HELD}
+    out["canopy_tension"] = {}  # canopy index (after the first) -> (max tension N, time s)
+    return out
 
   def offer(self, snap: dict) -> None:
     """Takes one step's snapshot (its time snap["t"], s)."""
@@ -42,8 +49,17 @@ class PeakHold:
     for ev in snap.get("riser_events", ()):
       if ev.get("tension_N", float("-inf")) > self._max["tension"][0]:
         self._max["tension"] = (ev["tension_N"], ev["t_s"])
+    held = self._max["canopy_tension"]
+    for i, c in enumerate(snap.get("canopies", ())[1:], start=1):
+      best = held.get(i, (float("-inf"), None))
+      for v, tv in [(c["tension"], t)] + [(ev["tension_N"], ev["t_s"])
+                                          for ev in c.get("riser_events", ())
+                                          if "tension_N" in ev]:
+        if v > best[0]:
+          best = (v, tv)
+      held[i] = best
 
   def take(self) -> dict:
     """{name: (max value, its time s)} since the last take, and restarts the hold."""
-    out, self._max = self._max, {name: (float("-inf"), None) for name, _ in HELD}
+    out, self._max = self._max, self._empty()
     return out

@@ -73,12 +73,23 @@ class SceneBuilder:
   Args:
     m: the MjModel (read once: geoms, sites, tendons).
     full_cds: the full-open drag area CdS_full (m^2) that the model's canopy geom is drawn at.
+    canopies: for every canopy after the first, (site prefix "NAME_", its index in the
+      snapshot's "canopies", its CdS_full m^2): its geom NAME_canopy_visual is drawn at its own
+      current size the same way.
+    risers: for every riser after the first, (tendon name, anchor site, confluence site,
+      canopy index): drawn straight from the anchor to the confluence (the first riser follows
+      its tendon path, wrap included).
   """
 
-  def __init__(self, m, full_cds: float):
+  def __init__(self, m, full_cds: float, canopies=(), risers=()):
     self.full_cds = full_cds
+    self.canopy_scale = {f"{pre}{CANOPY}": (i, cds) for pre, i, cds in canopies}
+    self.canopy_scale[CANOPY] = (0, full_cds)
+    self.risers = list(risers)
+    self.poses = SitePoses(m) if self.risers else None
     self.bodies = []  # (body name, [(geom name, type, size, pos, quat, rgba)])
     self.canopy = None
+    conf_local = {}
     for b in range(1, m.nbody):
       geoms = []
       for g in range(m.body_geomadr[b], m.body_geomadr[b] + m.body_geomnum[b]):
@@ -91,10 +102,14 @@ class SceneBuilder:
                       m.geom_quat[g].copy(), tuple(float(c) for c in rgba)))
         if name == CANOPY:
           self.canopy = (m.body(b).name, m.geom_size[g].copy(), m.geom_pos[g].copy())
+        if name.endswith(CANOPY):  # this canopy's confluence, for its suspension lines
+          site = name[:-len(CANOPY)] + "confluence"
+          conf_local[name] = m.site_pos[m.site(site).id].copy()
       if geoms:
         self.bodies.append((m.body(b).name, geoms))
     conf = m.site("confluence")
     self.confluence_local = m.site_pos[conf.id].copy()
+    self.confluences = conf_local
     # wrap spheres by geom id: (body name, centre in the body frame, radius)
     self.wrap = {g: (m.body(m.geom_bodyid[g]).name, m.geom_pos[g].copy(), float(m.geom_size[g, 0]))
                  for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE}
@@ -103,11 +118,13 @@ class SceneBuilder:
     """The foxglove.SceneUpdate at sim time t (s) for the ForceModel snapshot `snap`."""
     ns = int(round(t * 1e9))
     ents = []
-    ratio = snap["parachute"]["cds"] / self.full_cds if self.full_cds > 0 else 1.0
+    cans = snap.get("canopies") or [snap["parachute"]]
     for body, geoms in self.bodies:
       spheres, cylinders, lines = [], [], []
       for name, gtype, size, pos, quat, rgba in geoms:
-        if name == CANOPY:
+        if name in self.canopy_scale and self.canopy_scale[name][0] < len(cans):
+          i, full = self.canopy_scale[name]
+          ratio = cans[i]["cds"] / full if full > 0 else 1.0
           r_full = float(size[0])
           r = max(r_full * math.sqrt(max(ratio, 0.0)), 0.02 * r_full)  # a packed canopy shows
           crown = pos[2] - 0.5 * r_full
@@ -115,7 +132,7 @@ class SceneBuilder:
           spheres.append({"pose": {"position": _vec(centre), "orientation": _quat(quat)},
                           "size": _vec((2 * r, 2 * r, r)), "color": _colour(rgba)})
           rim_z = crown + 0.5 * r
-          conf = self.confluence_local
+          conf = self.confluences.get(name, self.confluence_local)
           pts = []
           for k in range(N_LINES):
             a = 2 * math.pi * k / N_LINES
@@ -139,6 +156,16 @@ class SceneBuilder:
                         metadata=[{"key": "state", "value": "slack" if slack else
                                    ("wrapped" if snap["wrapped"] else "taut")},
                                   {"key": "tension_N", "value": f"{snap['tension']:.1f}"}]))
+    for tendon, anchor, confluence, i in self.risers:
+      c = cans[i]
+      q = snap["mj_qpos"]
+      ends = [self.poses.site(confluence, q), self.poses.site(anchor, q)]
+      taut = c["riser_on"] and c["length"] >= c["unstretched"] - 1e-9
+      state = "released" if not c["riser_on"] else ("taut" if taut else "slack")
+      ents.append(_entity(ns, "world", tendon, False,
+                          lines=[_line(ends, RISER_RGBA if taut else SLACK_RGBA)],
+                          metadata=[{"key": "state", "value": state},
+                                    {"key": "tension_N", "value": f"{c['tension']:.1f}"}]))
     return {"deletions": [], "entities": ents}
 
   def riser_polyline(self, snap: dict) -> tuple[list, bool]:
@@ -161,6 +188,33 @@ class SceneBuilder:
       curve = slack_curve(pts[0], tail[0], snap["unstretched"] - rest, [-v[0], -v[1], -v[2]])
       return [tuple(p) for p in curve] + [tuple(p) for p in tail[1:]], True
     return [tuple(p) for p in [pts[0]] + tail], False
+
+
+class SitePoses:
+  """World positions of model sites from a logged qpos (every body of a chutedyn model hangs
+  from the world by a free joint, so its frame is qpos[a:a + 3] and qpos[a + 3:a + 7])."""
+
+  def __init__(self, m):
+    self._site = {}
+    for k in range(m.nsite):
+      b = int(m.site_bodyid[k])
+      adr = int(m.jnt_qposadr[m.body_jntadr[b]]) if b > 0 and m.body_jntnum[b] else None
+      self._site[mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, k)] = (adr, m.site_pos[k].copy())
+    self._body = {m.body(b).name: int(m.jnt_qposadr[m.body_jntadr[b]])
+                  for b in range(1, m.nbody) if m.body_jntnum[b]}
+
+  def body(self, name: str, qpos) -> tuple[list, list]:
+    """(position m, quaternion wxyz) of a free body from qpos."""
+    a = self._body[name]
+    return list(qpos[a:a + 3]), list(qpos[a + 3:a + 7])
+
+  def site(self, name: str, qpos) -> np.ndarray:
+    """The world position (m, shape (3,)) of site `name` for the state qpos."""
+    adr, local = self._site[name]
+    if adr is None:
+      return local.copy()
+    q = np.asarray(qpos[adr:adr + 7], dtype=float)
+    return q[:3] + _rotation(q[3:]) @ local
 
 
 def _rotation(q_wxyz) -> np.ndarray:

@@ -30,10 +30,10 @@ from chutedyn.models import (CanopyBody, ParachuteGeometry, PartBody, RiserPath,
                              build_system_mjcf)
 from chutedyn.runner.contact import ContactProbe, ContactTracker
 from chutedyn.runner.forces import CanopySlot, CanopyState, ForceModel, installed
-from chutedyn.runner.mcaplog import ERROR, INFO, WARNING, McapLog
+from chutedyn.runner.mcaplog import ERROR, INFO, WARNING, McapLog, canopy_topics
 from chutedyn.runner.peakhold import PeakHold
 from chutedyn.runner.runfiles import OutputError, RunFiles, StopSignals, describe_os_error
-from chutedyn.runner.scene import SceneBuilder
+from chutedyn.runner.scene import SceneBuilder, SitePoses
 from chutedyn.runner.plausibility import Monitor
 from chutedyn.runner.case import recheck
 from chutedyn.runner.schema import CaseError
@@ -208,6 +208,7 @@ class Simulation:
                   for k in range(m.neq)}
     self._stroke: dict = {}      # canopy index -> (first step, steps, force N)
     self._steps = 0
+    self._poses = SitePoses(m)
     self._hulls = [(i, m.geom(f"{cb.prefix}canopy_hull").id, self._inflated_radius(i))
                    for i, cb in enumerate(self._canopy_bodies) if cb.collision_radius is not None]
     from chutedyn.runner.triggers import Trigger
@@ -440,7 +441,7 @@ class Simulation:
     t_end = min(ends) if ends else math.inf
     run_id = uuid.uuid4().hex
     log = self._open_log(files, run_id) if files else None
-    scene = SceneBuilder(m, self.runs[0].stages[-1].drag_area) if log else None
+    scene = self._scene_builder() if log else None
     hold = PeakHold()
     start_events = seq.start(None)  # the events due at t = 0 (the first mortar fire)
     if log:
@@ -545,7 +546,8 @@ class Simulation:
 
   def _open_log(self, files: RunFiles, run_id: str) -> McapLog:
     c = self.case
-    log = McapLog(files.open_log(), f"chutedyn {chutedyn.__version__}; mujoco {mujoco.__version__}")
+    log = McapLog(files.open_log(), f"chutedyn {chutedyn.__version__}; mujoco {mujoco.__version__}",
+                  extra_topics=canopy_topics(r.name for r in self.runs[1:]))
     for path, text in c.sources:
       log.attach(Path(path).name, "application/toml", text.encode())
     log.attach("model.xml", "application/xml", self.xml.encode())
@@ -556,6 +558,58 @@ class Simulation:
                               "world_frame": "x down-range, y left, z up",
                               "full_cds_m2": repr(self.runs[0].stages[-1].drag_area)})
     return log
+
+  def _scene_builder(self) -> SceneBuilder:
+    """/scene: every canopy drawn at its own current size, every riser (runner/scene.py)."""
+    later = range(1, len(self.runs))
+    return SceneBuilder(
+        self.m, self.runs[0].stages[-1].drag_area,
+        canopies=[(self._canopy_bodies[i].prefix, i, self.runs[i].stages[-1].drag_area)
+                  for i in later],
+        risers=[(self._riser_paths[i].tendon, self._riser_paths[i].anchor_site,
+                 self._riser_paths[i].confluence_site, i) for i in later])
+
+  def _log_later_canopies(self, log: McapLog, snap: dict, held: dict) -> None:
+    """/NAME/state, /NAME/aero, /NAME/riser and the /tf frame of every canopy after the first,
+    and the /tf frame of each part (runner/mcaplog.py canopy_topics)."""
+    t = snap["t"]
+    q = snap["mj_qpos"]
+    R3 = snap["spv"]["R"]
+    aft = (-R3[2], -R3[5], -R3[8])
+    poses = self._poses
+    for i in range(1, len(self.runs)):
+      c = snap["canopies"][i]
+      name = self.runs[i].name
+      pos, quat, vel = c["pos"], c["quat"], c["vel"]
+      log.write(f"/{name}/state", t, {
+          "t_s": t, "frame": "world: x down-range, y left, z up",
+          "position_m": pos, "quaternion_wxyz": quat, "velocity_m_s": vel,
+          "angular_velocity_body_rad_s": c["omega"], "altitude_m": pos[2],
+          "speed_m_s": math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2)})
+      log.frame(t, self._canopy_bodies[i].body, pos, quat)
+      ma = c["apparent_mass"]
+      log.write(f"/{name}/aero", t, {
+          "t_s": t, "alpha_deg": math.degrees(c["alpha"]), "q_Pa": c["q"], "mach": c["mach"],
+          "density_kg_m3": c["rho"], "airspeed_m_s": c["speed"],
+          "force_world_N": c["force_world"], "moment_body_N_m": c["moment_body"],
+          "cds_m2": c["cds"], "inflation_weight": c["blend"],
+          "apparent_mass_kg": [ma[1], ma[1], ma[0]],
+          "apparent_inertia_kg_m2": [ma[3], ma[3], ma[2]]})
+      rp = self._riser_paths[i]
+      r = poses.site(rp.confluence_site, q) - poses.site(rp.anchor_site, q)
+      n = float(np.linalg.norm(r))
+      cosang = float(r @ np.asarray(aft)) / n if n > 0 else 1.0
+      tmax, tmax_t = held["canopy_tension"].get(i, (c["tension"], t))
+      log.write(f"/{name}/riser", t, {
+          "t_s": t, "length_m": c["length"], "unstretched_length_m": c["unstretched"],
+          "tension_N": c["tension"], "tension_max_N": tmax, "tension_max_t_s": tmax_t,
+          "elastic_N": c["elastic"], "damping_N": c["damping"], "rate_m_s": c["rate"],
+          "angle_to_spv_axis_deg": math.degrees(math.acos(max(-1.0, min(1.0, cosang)))),
+          "ties_broken": c["ties_broken"], "ripstitch_torn_m": c["torn"],
+          "stored_energy_J": c["riser_stored"]})
+    for pb in self._part_bodies:
+      pos, quat = poses.body(pb.name, q)
+      log.frame(t, pb.name, pos, quat)
 
   def _log_events(self, log: McapLog, events: list) -> None:
     """Events on /events (chutedyn's fields) and /log (foxglove.Log), in time order."""
@@ -644,6 +698,8 @@ class Simulation:
                             "attach_force_N": tn, "attach_force_max_N": held["tension"][0],
                             "attach_force_max_t_s": held["tension"][1]})
     log.write("/state", t, {"t_s": t, "qpos": snap["mj_qpos"], "qvel": snap["mj_qvel"]})
+    if len(self.runs) > 1 or self._part_bodies:
+      self._log_later_canopies(log, snap, held)
     if scene is not None:
       log.write("/scene", t, scene.update(t, snap))
     log.tick(t)

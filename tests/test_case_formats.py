@@ -65,3 +65,52 @@ def test_a_malformed_single_drogue_table_is_a_case_error_named_as_written():
   assert _keys(lambda: load_case({"extends": "queen_match/nominal",
                                   "sequence": {"disref": "5 s"}})) == {
       ("<dict>", "sequence.disref")}
+
+
+LEGACY_NOMINAL = NOMINAL.parents[2] / "tests" / "data" / "legacy_nominal.toml"
+
+
+def test_migrating_the_frozen_single_drogue_nominal_gives_the_shipped_nominal_text():
+  """runner/migrate.py on the pre-migration nominal (tests/data, frozen) writes the shipped
+  cases/queen_match/nominal.toml byte for byte (after the fixture's 4-line 'FROZEN' header): the
+  shipped file IS the migrated twin, every comment kept."""
+  from chutedyn.runner.migrate import migrate_text
+  legacy = LEGACY_NOMINAL.read_text().split("\n", 4)[4]
+  assert migrate_text(legacy) == NOMINAL.read_text()
+  assert migrate_text(NOMINAL.read_text()) == NOMINAL.read_text()  # system format: unchanged
+
+
+def _same(a, b, where="case"):
+  """Asserts two loaded case trees are equal, value for value and in the same key order."""
+  import numpy as np
+  from types import SimpleNamespace
+  skip = {"origins", "_legacy_keys", "_formats", "path", "sources", "document", "_snapshot",
+          "_order", "sequence", "name"}
+  if isinstance(a, SimpleNamespace):
+    a, b = ({k: v for k, v in vars(x).items() if k not in skip} for x in (a, b))
+  if isinstance(a, dict):
+    assert list(a) == list(b), where
+    for k in a:
+      _same(a[k], b[k], f"{where}.{k}")
+  elif isinstance(a, (list, tuple, np.ndarray)):
+    assert np.array_equal(np.asarray(a), np.asarray(b)), where
+  else:
+    assert a == b, where
+
+
+def test_a_legacy_file_and_its_migrated_twin_load_and_run_identically(tmp_path):
+  """The translator (runner/system.py) stays for users' single-drogue files: the frozen legacy
+  nominal and the shipped (migrated) one give the same case tree and, run through the mortar
+  stroke, line stretch and the snatch (0.6 s), the same summary to the last bit (same inputs,
+  same arithmetic: no tolerance)."""
+  from chutedyn.runner.simulate import Simulation
+  legacy = load_case(LEGACY_NOMINAL, overrides={"run.end_time": "0.6 s"})
+  twin = load_case(NOMINAL, overrides={"run.end_time": "0.6 s"})
+  _same(legacy, twin)
+  a = Simulation(legacy).run(tmp_path / "legacy")
+  b = Simulation(twin).run(tmp_path / "twin")
+  # the clock, a fresh id, the file and the output paths: not results
+  vary = {"sim_s_per_wall_s", "run_id", "wall_s", "case_file", "files"}
+  assert a["peaks"]["snatch"]["riser_tension_N"] > 1e3  # the snatch happened in the window
+  assert {k: v for k, v in a.items() if k not in vary} == {
+      k: v for k, v in b.items() if k not in vary}
