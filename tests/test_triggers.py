@@ -211,3 +211,82 @@ def test_disreef_before_line_stretch_fills_straight_to_the_next_stage(tmp_path):
   names = [e["name"] for e in s["events"]]
   assert "disreef_before_line_stretch" in names and "full_open" in names
   assert "reefed_open" not in names
+
+
+def _line_stretch_time(sim, u):
+  """t_ls = (L0 - s0) / u: the pack leaves at u relative along -z3 and both bodies fall
+  freely (no aerodynamics, slack riser), so the confluence recedes from the attach point
+  linearly; s0 = the confluence's signed distance aft of the attach point at t = 0 (model
+  sites), L0 = 3 m. The path is straight (the pack sits on the axis behind the aft pole)."""
+  d, m = sim.d, sim.m
+  z3 = d.xmat[m.body("spv").id].reshape(3, 3)[:, 2]
+  s0 = (d.site_xpos[m.site("confluence").id] - d.site_xpos[m.site("riser_attach").id]) @ (-z3)
+  return (3.0 - s0) / u
+
+
+def test_line_stretch_trigger_fires_at_the_interpolated_stretch(tmp_path):
+  """Deployed at t = 0 with 5 m/s extraction speed: the riser path grows linearly, so the
+  interpolated line stretch time is exact to rounding (1e-6 s); the `end` it triggers stops
+  the run at the step boundary where it was found: within two steps (found from the
+  start-of-step states, runner/sequence.py)."""
+  sim = _sim(tmp_path, """
+    [events.go]
+    at = "0 s"
+    action = "deploy"
+    target = "drogue"
+    [events.stop]
+    line_stretch = "drogue"
+    action = "end"
+    """, end="2 s")
+  sim.case.canopies["drogue"].deploy.speed = 5.0
+  t_ls = _line_stretch_time(sim, 5.0)
+  s = sim.run()
+  assert _event(s, "line_stretch")["t_s"] == pytest.approx(t_ls, abs=1e-6)
+  assert _event(s, "stop")["t_s"] == pytest.approx(t_ls, abs=1e-6)
+  assert 0.0 < sim.d.time - t_ls <= 2 * DT + 1e-9
+
+
+def test_reefing_cutters_run_from_line_stretch(tmp_path):
+  """A cutter `after = "line_stretch"`, `delay = 0.25 s`: the disreef fires at the first step
+  boundary at or after t_ls + 0.25 s (t_ls by hand, as above)."""
+  sim = _sim(tmp_path, """
+    [events.go]
+    at = "0 s"
+    action = "deploy"
+    target = "drogue"
+    [events.cutter]
+    after = "line_stretch"
+    delay = "0.25 s"
+    action = "disreef"
+    target = "drogue"
+    """, end="1.2 s")
+  sim.case.canopies["drogue"].deploy.speed = 5.0
+  t_ls = _line_stretch_time(sim, 5.0)
+  s = sim.run()
+  t_cut = math.ceil((t_ls + 0.25) / DT - 1e-6) * DT
+  assert _event(s, "cutter")["t_s"] == pytest.approx(t_cut, abs=1e-9)
+  assert t_cut - (t_ls + 0.25) < DT
+
+
+def test_full_open_trigger_fires_when_the_last_stage_is_reached(tmp_path):
+  """Reefed, then disreefed at reefed_open: the full stage's filling takes t_f = n D0 / v =
+  4 x 2 m / v with v the airspeed at the disreef (its event detail); `full_open = "drogue"`
+  ends the run at full_open = disreef + t_f, which is also the summary's full_open_t_s."""
+  s = _sim(tmp_path, """
+    [events.go]
+    at = "0 s"
+    action = "deploy"
+    target = "drogue"
+    [events.cut]
+    after = "reefed_open"
+    action = "disreef"
+    target = "drogue"
+    [events.stop]
+    full_open = "drogue"
+    action = "end"
+    """, end="3 s", aero="true", speed="40 m/s").run()
+  cut, stop = _event(s, "cut"), _event(s, "stop")
+  t_full = cut["t_s"] + 4 * 2.0 / cut["parachute_airspeed_m_s"]
+  assert stop["t_s"] == pytest.approx(t_full, abs=1e-9)
+  assert _event(s, "full_open")["t_s"] == pytest.approx(t_full, abs=1e-9)
+  assert s["canopies"]["drogue"]["full_open_t_s"] == pytest.approx(t_full, abs=1e-9)
