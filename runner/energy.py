@@ -7,11 +7,13 @@ Every term is computed independently of the others:
   accumulates with the integrator's own quadrature (runner/forces.py);
   the apparent mass, as Delta T_f minus the integral of its non-conservative power
   (aero/apparent_mass.py);
+  the contacts between the canopies of a cluster (ForceModel.work["contact"], the work MuJoCo's
+  contact forces took from the bodies, integrated by runner/cluster.py; 0 without a cluster);
   the ripstitch (tear force x torn length) and the break-ties (energy held by the riser at each
   break, aero/riser.py), from the riser's state; and the change of its stored elastic energy.
 The budget closes when
   kinetic_lost + gravity = drag + apparent_mass + riser_stored_change + riser_damping
-                           + ripstitch + break_ties,
+                           + ripstitch + break_ties + contact,
 and `residual_J` is the difference: a measure of the integration error, not a fitted term.
 The window starts at the first step start after line stretch (within one step of it).
 `break_ties` is the strain energy the riser held as each tie broke; `ripstitch` is F x torn length for a rigid-plastic ripstitch, the integral of
@@ -72,8 +74,9 @@ def budget(case, g: float, start: dict, end: dict) -> dict:
   rip = (_sum(end, "rip_energy") - _sum(start, "rip_energy")) + (w1["ripstitch"] - w0["ripstitch"])
   ties = _sum(end, "tie_energy") - _sum(start, "tie_energy")
   stored = _sum(end, "riser_stored") - _sum(start, "riser_stored")
+  contact = w1.get("contact", 0.0) - w0.get("contact", 0.0)
   lost = k0 - k1
-  residual = lost + gravity - (drag + apparent + stored + damping + rip + ties)
+  residual = lost + gravity - (drag + apparent + stored + damping + rip + ties + contact)
   return {
       "window_s": [start["t"], end["t"]],
       "kinetic_at_line_stretch": k0,
@@ -86,6 +89,7 @@ def budget(case, g: float, start: dict, end: dict) -> dict:
       "riser_damping": damping,
       "ripstitch": rip,
       "break_ties": ties,
+      "contact": contact,
       "riser_work": riser_work,
       "riser_work_residual": riser_work - (stored + damping + rip + ties),
       "residual": residual,

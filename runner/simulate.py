@@ -209,8 +209,19 @@ class Simulation:
     self._stroke: dict = {}      # canopy index -> (first step, steps, force N)
     self._steps = 0
     self._poses = SitePoses(m)
+    from chutedyn.runner.cluster import ClusterMonitor
+    self.cluster = ClusterMonitor(self) if any(int(cv.count) > 1 for cv in c.canopies.values()) \
+        else None
     self._hulls = [(i, m.geom(f"{cb.prefix}canopy_hull").id, self._inflated_radius(i))
                    for i, cb in enumerate(self._canopy_bodies) if cb.collision_radius is not None]
+    # the BVH node of each hull sphere that is alone in its body's tree (its box, centred)
+    self._hull_nodes = {}
+    for _, g, _ in self._hulls:
+      b = int(m.geom_bodyid[g])
+      a, n = int(m.body_bvhadr[b]), int(m.body_bvhnum[b])
+      for k in range(a, a + n):
+        if int(m.bvh_nodeid[k]) == g:
+          self._hull_nodes[g] = k
     from chutedyn.runner.triggers import Trigger
     self.sequence = Sequence(canopies=runs,
                              triggers=[Trigger(n, e) for n, e in (c.events or {}).items()],
@@ -469,8 +480,8 @@ class Simulation:
             steps += 1
             self._steps = steps
             snap = fm.snap
-            if self._hulls:
-              self._size_hulls(snap)
+            if self.cluster is not None:  # clusters only (runner/cluster.py)
+              self._cluster_step(snap)
             self._check(snap)
             phase = seq.phase  # the phase during the step just taken
             self.monitor.step(snap, seq.at_line_stretch is not None)
@@ -533,6 +544,43 @@ class Simulation:
       raise raise_after
     return summary
 
+  def _cluster_step(self, snap: dict) -> None:
+    """After each step of a system with a cluster: the contact work of the step just taken
+    (into ForceModel.work["contact"]), the spread / clearance measurements of its step-start
+    snapshot, and the collision spheres sized for the next step (runner/cluster.py)."""
+    if self._hulls:
+      self.cluster.add_contact_work(self.d, self.m.opt.timestep, self.forces.work)
+    self.cluster.offer(snap)
+    self._size_hulls(snap)
+
+  def cluster_terminal(self, ids: list[int], alphas: list[float]) -> dict:
+    """The analytic terminal speed of a spread cluster at the final state (runner/cluster.py):
+    V = sqrt(2 W / (rho sum S C_v(alpha_i))), with each canopy's settled angle of attack, and
+    the unspread value with C_T(0) S; W the weight of what hangs from the vehicle."""
+    from chutedyn.runner.cluster import vertical_drag_coefficient
+    snap = self.forces.snap
+    h = snap["spv"]["pos"][2]
+    rho = self.atmosphere.density(h)
+    on, mass = self.connected()
+    g = -self.m.opt.gravity[2]
+    others = [i for i in on if i not in ids]
+    cds_other = sum(self.runs[i].state.stage_b.drag_area for i in others)
+    if self.vehicle is not None and self.case.switches.spv_aero:
+      cds_other += self.vehicle.c_t(0.0, snap["spv"]["mach"]) * self.vehicle.reference_area
+    spread = cds_other + sum(self.runs[i].state.stage_b.reference_area
+                             * vertical_drag_coefficient(self.runs[i].state.stage_b, a)
+                             for i, a in zip(ids, alphas))
+    straight = cds_other + sum(self.runs[i].state.stage_b.drag_area for i in ids)
+    v = snap["spv"]["vel"]
+    out = {"vertical_drag_area_m2": spread, "drag_area_unspread_m2": straight,
+           "descent_rate_m_s": -v[2],
+           "terminal_speed_m_s": math.sqrt(2 * mass * g / (rho * spread)) if spread > 0 else None,
+           "terminal_speed_unspread_m_s": (math.sqrt(2 * mass * g / (rho * straight))
+                                           if straight > 0 else None)}
+    if out["terminal_speed_m_s"]:
+      out["descent_vs_terminal"] = -v[2] / out["terminal_speed_m_s"] - 1.0
+    return out
+
   def _size_hulls(self, snap: dict) -> None:
     """Cluster spread by contact: each canopy's collision sphere follows its inflated radius
     R = R_full sqrt(CdS / CdS_full) (the apparent-mass size law, aero/apparent_mass.py)."""
@@ -543,6 +591,13 @@ class Simulation:
       r = max(0.05, r_full * math.sqrt(min(cds, 2.0 * cds_full) / cds_full))
       m.geom_size[g, 0] = r
       m.geom_rbound[g] = r
+      # MuJoCo's broad phase culls by the geom's local bounding box (and the body's BVH node
+      # built from it), not by rbound alone: both must grow with the sphere, or canopies pass
+      # into each other until the compile-time boxes overlap and then part violently
+      m.geom_aabb[g, 3:6] = r
+      node = self._hull_nodes.get(g)
+      if node is not None:
+        m.bvh_aabb[node, 3:6] = r
 
   def _open_log(self, files: RunFiles, run_id: str) -> McapLog:
     c = self.case

@@ -17,6 +17,11 @@ Keys (SI units, named in each key):
           drag, and the other terms of the budget and its residual, from line stretch to the
           end; energy_J.deployment: the same from line stretch to the reefed opening, where
           the attenuators are a visible part of it),
+  cluster {DECLARATION: {...}} for a system with a cluster (count > 1), else null: spread angle
+          of each canopy (final, settled mean over the last settle_window_s and its range),
+          angle of attack, minimum clearance between inflated canopies over the run, each
+          riser's peak and their spread, contact work, and the analytic terminal speed of the
+          spread cluster beside the descent rate (runner/cluster.py, docs/outputs.md),
   warnings [{code, t_s, message}] and diagnostics {...}: the plausibility monitor
           (runner/plausibility.py; empty warnings when the run is clean),
   steps, wall_s, sim_s_per_wall_s, versions.
@@ -133,6 +138,8 @@ def build_summary(sim, *, steps: int, wall_s: float, status: str) -> dict:
       "canopies": canopies_block(sim),
       "main_phase": {"spv_rotation_max_deg": (None if seq.rotation_max is None
                                               else math.degrees(seq.rotation_max))},
+      "cluster": (sim.cluster.summary(sim.cluster_terminal) if sim.cluster is not None
+                  else None),
       "loads": loads,
       "pflanz": pflanz(sim, peaks),
       "energy_J": energy,
