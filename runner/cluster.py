@@ -28,12 +28,14 @@ C_N = C_D0 sin a) C_v = C_D0 at any alpha: spreading costs no drag. For an axial
 No cluster drag-loss (aerodynamic interference) factor is applied: docs/physics-data.md has no
 sourced value, so none is used.
 
-Contact work: MuJoCo's contact forces are constraint forces, outside the force callback's
-quadrature. Their power on the bodies, P = sum over contact rows of efc_force x efc_vel
-(constraint-space force times the bodies' normal relative velocity J qvel), is read after
-each step (the step's last Runge-Kutta stage, ~ the state at the step's end) and integrated by
-the trapezoid rule into ForceModel.work["contact"] (J, positive = energy the contacts took
-from the bodies), which the energy budget adds as its `contact` term (runner/energy.py).
+Contact work: MuJoCo's contact forces are constraint forces, solved after the force callback,
+so they are outside its quadrature. ForceModel._contact_work (runner/forces.py) reads, at each
+callback, the power P = sum over contact rows of efc_force x efc_vel (constraint-space force
+times the bodies' normal relative velocity J qvel) of the previous evaluation and adds it with
+that evaluation's Runge-Kutta weight into ForceModel.work["contact"] (J, positive = energy the
+contacts took from the bodies), which the energy budget adds as its `contact` term
+(runner/energy.py). On two spheres colliding while they grow, this matches the change of
+kinetic energy to 4e-4 (the trapezoid rule on end-of-step values: 7.5e-2).
 """
 
 from __future__ import annotations
@@ -59,7 +61,6 @@ def contact_power(d) -> float:
   n = d.nefc
   if n == 0 or d.ncon == 0:
     return 0.0
-    # (no contact rows)
   typ = d.efc_type[:n]
   mask = np.isin(typ, _CONTACT_ROWS)
   if not mask.any():
@@ -89,20 +90,12 @@ class ClusterMonitor:
     self.r_full = {i: sim._inflated_radius(i) for ids in self.groups.values() for i in ids}
     self.min_clearance: dict[str, tuple] = {k: (math.inf, None, 0.0) for k in self.groups}
     self.history: dict[str, list] = {k: [] for k in self.groups}  # (t, [angle rad], [alpha])
-    self._p_prev = None
 
   def radius(self, i: int, snap: dict) -> float:
     """Inflated radius (m) of canopy i at the snapshot: R_full sqrt(CdS / CdS_full)."""
     full = self.sim.runs[i].stages[-1].drag_area
     cds = max(snap["canopies"][i]["cds"], 0.0)
     return max(0.05, self.r_full[i] * math.sqrt(min(cds, 2.0 * full) / full))
-
-  def add_contact_work(self, d, dt: float, work: dict) -> None:
-    """Adds the step's contact work (trapezoid rule over the step) to work["contact"]."""
-    p = contact_power(d)
-    prev = p if self._p_prev is None else self._p_prev
-    work["contact"] = work.get("contact", 0.0) - 0.5 * (prev + p) * dt
-    self._p_prev = p
 
   def offer(self, snap: dict) -> None:
     """Takes one step-start snapshot."""

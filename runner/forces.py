@@ -189,7 +189,11 @@ class ForceModel:
     #: the rotation, runner/plausibility.py)
     self.work = {"drag": 0.0, "riser": 0.0, "riser_damping": 0.0, "ripstitch": 0.0,
                  "apparent_mass_flux": 0.0, "aero_rotation_spv": 0.0,
-                 "aero_rotation_parachute": 0.0}
+                 "aero_rotation_parachute": 0.0, "contact": 0.0}
+    #: contact work (clusters, runner/cluster.py): a function d -> the power (W) of the contact
+    #: forces of the data's last evaluation, or None (no cluster contacts: nothing is read)
+    self.contact_power = None
+    self._evaluated = False
     self._work_step = dict(self.work)
     self.atm = atmosphere
     self.vehicle = vehicle
@@ -232,6 +236,8 @@ class ForceModel:
     qf = d.qfrc_passive
     so = self.spv_dof
     first = self.capture
+    if self.contact_power is not None:
+      self._contact_work(m, d, first)
     if first:
       self._stage = 0
       for k, v in self._work_step.items():
@@ -426,6 +432,20 @@ class ForceModel:
         self.snap["contact"] = self.contact.measure(m, d, c0["tension"],
                                                     c0["length"] > c0["unstretched"])
       self.snap["spv"].update(self._body_state(d, self.spv, v3, w3b))
+
+  def _contact_work(self, m, d, first: bool) -> None:
+    """Contact work of a cluster (J, into work["contact"]; positive = taken from the bodies).
+
+    MuJoCo solves the contact forces after this callback, so each call reads the power of the
+    PREVIOUS evaluation's contact forces (d.efc_force, d.efc_vel of that evaluation) and adds it
+    with that stage's integrator weight: the integrator's own quadrature, one evaluation late
+    (the last stage of a step is added at the next step's first call, before its snapshot).
+    Kept apart from the force laws above (the native twin needs the same hook)."""
+    if self._evaluated:
+      k = len(self._weights) - 1 if first else min(self._stage - 1, len(self._weights) - 1)
+      self._work_step["contact"] = (self._work_step.get("contact", 0.0)
+                                    - self._weights[k] * m.opt.timestep * self.contact_power(d))
+    self._evaluated = True
 
   def _bodies(self, d) -> list:
     """[(mass kg, principal inertia (3,) kg m^2, CM height m, world CM velocity (3,) m/s, body

@@ -215,6 +215,9 @@ class Simulation:
     self._hulls = [(i, m.geom(f"{cb.prefix}canopy_hull").id, self._inflated_radius(i))
                    for i, cb in enumerate(self._canopy_bodies) if cb.collision_radius is not None]
     # the BVH node of each hull sphere that is alone in its body's tree (its box, centred)
+    if self._hulls:
+      from chutedyn.runner.cluster import contact_power
+      self.forces.contact_power = contact_power
     self._hull_nodes = {}
     for _, g, _ in self._hulls:
       b = int(m.geom_bodyid[g])
@@ -545,11 +548,9 @@ class Simulation:
     return summary
 
   def _cluster_step(self, snap: dict) -> None:
-    """After each step of a system with a cluster: the contact work of the step just taken
-    (into ForceModel.work["contact"]), the spread / clearance measurements of its step-start
-    snapshot, and the collision spheres sized for the next step (runner/cluster.py)."""
-    if self._hulls:
-      self.cluster.add_contact_work(self.d, self.m.opt.timestep, self.forces.work)
+    """After each step of a system with a cluster: the spread / clearance measurements of its
+    step-start snapshot, and the collision spheres sized for the next step (runner/cluster.py;
+    the contact work is read in the force callback, ForceModel._contact_work)."""
     self.cluster.offer(snap)
     self._size_hulls(snap)
 
