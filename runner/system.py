@@ -452,6 +452,12 @@ def check_system(case, where, problems: list) -> None:
   pts = attach_points(case)
   if not decl:
     problems.append((where("canopies"), "canopies", "at least one canopy is needed"))
+  from chutedyn.runner.mcaplog import RESERVED_NAMES
+  for n, d in zip(names[1:], [x for _, x, _, _ in expand(case)][1:]):
+    if n in RESERVED_NAMES or n in parts:
+      problems.append((where(f"canopies.{d}"), f"canopies.{d}",
+                       f"the canopy name {n!r} is taken (a log topic or a part: "
+                       f"{', '.join(RESERVED_NAMES)}); rename the canopy"))
   for name, c in case.canopies.items():
     key = f"canopies.{name}"
     order = c.stage_order

@@ -114,3 +114,49 @@ def test_a_legacy_file_and_its_migrated_twin_load_and_run_identically(tmp_path):
   assert a["peaks"]["snatch"]["riser_tension_N"] > 1e3  # the snatch happened in the window
   assert {k: v for k, v in a.items() if k not in vary} == {
       k: v for k, v in b.items() if k not in vary}
+
+
+def test_migrating_a_child_file_keeps_its_meaning(tmp_path):
+  """A single-drogue child of the nominal case (sequence keys, a disabled release, attenuator
+  tables, a commented header) migrates to a file that loads to the same case; no mortar_fire
+  event is added to a file that extends another (its base has it)."""
+  from chutedyn.runner.migrate import migrate_text
+  text = f'''extends = "{NOMINAL.as_posix()}"
+name = "child"
+[sequence]
+disreef = "5 s"               # [assumed] earlier
+aft_cover_release = false     # to end_time
+[run]
+end_time = "1 s"
+[riser.break_ties]
+enabled = false
+# [riser.load_curve]
+[parachute.stages.full]
+overshoot = 1.0
+[spv]
+mass = "1100 lb"
+'''
+  new = migrate_text(text)
+  assert "[events.mortar_fire]" not in new and "# [canopies.drogue.riser.load_curve]" in new
+  assert "# [assumed] earlier" in new and "[sequence]" not in new and "[spv]" not in new
+  (tmp_path / "legacy.toml").write_text(text)
+  (tmp_path / "system.toml").write_text(new)
+  _same(load_case(tmp_path / "legacy.toml"), load_case(tmp_path / "system.toml"))
+
+
+def test_a_later_canopy_may_not_take_a_topic_name():
+  """/NAME/state etc. are the later canopies' topics: a canopy named `riser` or `spv` would
+  collide with the first canopy's or the vehicle's (runner/mcaplog.py RESERVED_NAMES)."""
+  import tomllib
+  doc = tomllib.loads(FULL.read_text())
+  doc["extends"] = str(NOMINAL)
+  doc["canopies"]["spv"] = doc["canopies"].pop("pilot")
+  doc["canopies"]["main"]["riser"]["attach"] = "main_riser"
+  for e in doc["events"].values():
+    if e.get("target") == "pilot":
+      e["target"] = "spv"
+    if e.get("full_open") == "pilot":
+      e["full_open"] = "spv"
+  doc["canopies"]["spv"]["riser"]["attach"] = "main.apex"
+  keys = _keys(lambda: load_case(doc))
+  assert ("<dict>", "canopies.spv") in keys
