@@ -319,3 +319,47 @@ def test_an_end_action_stops_the_run_at_its_boundary(tmp_path):
   assert sim.d.time == pytest.approx(0.3, abs=1e-9)
   names = [e["name"] for e in s["events"]]
   assert names[-1] == "stop" and "end" not in names
+
+
+def test_later_canopies_have_their_topics_frames_and_scene(tmp_path):
+  """The pilot (a later canopy) is logged on /pilot/state, /pilot/aero and /pilot/riser and has
+  a /tf frame `pilot`; /scene draws its canopy at r_full sqrt(CdS / CdS_full) with its own CdS
+  (the sample's /pilot/aero cds_m2, CdS_full = 0.6 x 0.5 m^2) and its bridle as a line from its
+  confluence to the drogue's apex (the logged state's sites); every /scene message is a valid
+  foxglove.SceneUpdate."""
+  jsonschema = pytest.importorskip("jsonschema")
+  from chutedyn.runner.mcaplog import SCENE_UPDATE
+  sim = _sim(tmp_path, """
+    [events.pilot_out]
+    at = "0 s"
+    action = "deploy"
+    target = "pilot"
+    [events.pull]
+    line_stretch = "pilot"
+    action = "deploy"
+    target = "drogue"
+    """, end="0.6 s", extra=PILOT.replace('method = "extraction"', 'method = "extraction"'),
+             aero="true", speed="30 m/s")
+  s, msgs = _log(tmp_path, sim, ["/pilot/state", "/pilot/aero", "/pilot/riser", "/tf",
+                                 "/scene", "/state"])
+  assert len(msgs["/pilot/state"]) == len(msgs["/pilot/aero"]) == len(msgs["/pilot/riser"]) > 10
+  assert {"spv", "parachute", "pilot"} <= {m["child_frame_id"] for m in msgs["/tf"]}
+  validator = jsonschema.Draft7Validator(SCENE_UPDATE)
+  r_full = 0.67 * 0.8 / 2
+  full = 0.6 * 0.5
+  checked = 0
+  for k, sc in enumerate(msgs["/scene"]):
+    validator.validate(sc)
+    ents = {e["id"]: e for e in sc["entities"]}
+    cds = msgs["/pilot/aero"][k]["cds_m2"]
+    r = max(r_full * math.sqrt(cds / full), 0.02 * r_full)
+    sphere = ents["pilot"]["spheres"][0]
+    assert sphere["size"]["x"] == pytest.approx(2 * r, rel=1e-9)
+    line = ents["pilot_riser"]["lines"][0]["points"]
+    q = msgs["/state"][k]["qpos"]
+    ends = [sim._poses.site("pilot_confluence", q), sim._poses.site("apex", q)]
+    for p, e in zip(line, ends):
+      assert (p["x"], p["y"], p["z"]) == pytest.approx(tuple(e), abs=1e-9)
+    checked += 1
+  assert checked > 10
+  assert max(m["cds_m2"] for m in msgs["/pilot/aero"]) > 10 * min(m["cds_m2"] for m in msgs["/pilot/aero"])
