@@ -52,7 +52,13 @@ def test_summary_keys_and_plausible_values(nominal_run):
   assert 9000 < f["altitude_m"] / 0.3048 < 10500
   assert 1.0 < f["speed_m_s"] / f["terminal_speed_m_s"] < 1.06
   assert f["spv_angle_of_attack_deg"] < 5.0
-  assert s["steps"] == 33000
+  # the case's adaptive step (docs/verification.md): 0.25 ms through the transients, 5 ms in
+  # settled descent; the two add up to the 16.5 s run exactly (5 ms is 20 fine steps)
+  st = s["stepping"]
+  assert st["timestep_s"] == 0.25e-3 and st["settled_timestep_s"] == 5e-3
+  assert st["fine_steps"] + st["settled_steps"] == s["steps"]
+  assert st["fine_steps"] * 0.25e-3 + st["settled_steps"] * 5e-3 == pytest.approx(16.5, abs=1e-9)
+  assert st["settled_time_s"] > 14.0  # measured 15.08 s: fine only 0-0.9 s and 6-6.6 s
 
 
 def test_mcap_reads_back_with_every_channel(nominal_run):
@@ -71,7 +77,8 @@ def test_mcap_reads_back_with_every_channel(nominal_run):
       first.setdefault(ch.topic, json.loads(msg.data))
     attachments = {a.name for a in reader.iter_attachments()}
     metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-  n = 33000 // 10 + 1  # 200 Hz of 16.5 s at 0.5 ms, and the final state at the end event
+  n = 3300 + 1  # 200 Hz of 16.5 s of sim time (samples by time, runner/stepping.py), and the
+  # final state at the end event
   for topic in ("/spv/state", "/parachute/state", "/spv/aero", "/riser", "/contact", "/phase",
                 "/state", "/scene"):
     assert counts[topic] == n

@@ -380,7 +380,7 @@ def test_event_labels_never_share_a_row_within_the_gap():
 
 
 def test_plots_in_kN_or_lbf_with_svg_and_no_empty_figures(nominal_run, tmp_path):
-  _, run = nominal_run
+  summary, run = nominal_run
   assert main(["plot", str(run / "run.mcap"), "--out", str(tmp_path / "kN")]) == 0
   names = sorted(p.stem for p in (tmp_path / "kN").glob("*.png"))
   assert names == sorted(p.stem for p in (tmp_path / "kN").glob("*.svg"))
@@ -390,7 +390,8 @@ def test_plots_in_kN_or_lbf_with_svg_and_no_empty_figures(nominal_run, tmp_path)
   assert main(["plot", str(run / "run.mcap"), "--out", str(tmp_path / "lbf"),
                "--units", "lbf"]) == 0
   svg = (tmp_path / "lbf" / "riser_tension.svg").read_text()
-  assert "tension (lbf)" in svg and "snatch 4507 lbf" in svg  # 20050 N / 4.44822 N/lbf
+  lbf = summary["peaks"]["snatch"]["riser_tension_N"] / 4.4482216152605  # N per lbf, exact
+  assert "tension (lbf)" in svg and f"snatch {lbf:.0f} lbf" in svg
 
 
 def test_render_speed_slows_the_video():

@@ -28,15 +28,18 @@ def test_nominal_run_is_clean(nominal_run):
   assert d["aero_rotation_work_J"]["parachute"] < 0.0
   assert d["canopy_rate_max_rad_s"] < 2.0   # measured 0.6 rad/s; the paper's law reached 3.5
   assert abs(d["energy_residual_fraction"]) < 1e-5  # measured 2e-9 to 1e-6 on this case
-  # riser mode at 0.5 ms: sqrt(27.3 kN/m / 4.49 kg) x 0.5 ms = 0.039 rad (x 1.08 for the
-  # 10 ft of stowed loops that shorten the riser at the start)
-  assert d["riser_omega_dt"] == pytest.approx(0.039 * (30 / 20) ** 0.5, rel=0.02)
+  # riser mode at the fine step 0.25 ms: sqrt(27.3 kN/m / 4.49 kg) x 0.25 ms = 0.0195 rad
+  # (x (30/20)^0.5 for the 10 ft of stowed loops that shorten the riser at the start); the
+  # settled 5 ms step is taken only with the riser steady (its own check, test_stepping.py)
+  assert d["riser_omega_dt"] == pytest.approx(0.0195 * (30 / 20) ** 0.5, rel=0.02)
 
 
 def test_stiff_riser_step_too_coarse(tmp_path):
   """EA = 1e9 N on 20 ft (the ties' loops stowed): k = 1.64e8 N/m, mu = 4.49 kg,
-  sqrt(k/mu) dt = 3.0 rad at 0.5 ms, past RK4's stability limit of 2.83."""
-  s = _run(tmp_path, '[riser]\naxial_stiffness = "1e9 N"\n')
+  sqrt(k/mu) dt = 3.0 rad at 0.5 ms, past RK4's stability limit of 2.83 (run at 0.5 ms fixed:
+  the nominal's 0.25 ms would give 1.5 rad, inside the limit but still flagged)."""
+  s = _run(tmp_path, 'timestep = "0.5 ms"\nsettled_timestep = false\n'  # in [run]
+           '[riser]\naxial_stiffness = "1e9 N"\n')
   assert "step_too_coarse" in _codes(s)
   assert s["diagnostics"]["riser_omega_dt"] == pytest.approx(3.02, rel=0.01)
 

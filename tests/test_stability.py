@@ -24,16 +24,21 @@ LIGHT_CM = ROOT / "cases" / "checks" / "light_canopy_cm.toml"
 H = 3048.0  # 10,000 ft
 G0 = 9.80665
 FT = 0.3048
+#: the analysis at the 0.5 ms step that docs/stability.md's figures were measured at; at the
+#: case's 0.25 ms fine step the eigenvalues agree to 1e-4 too, but lambda = log(mu) / dt divides
+#: the finite-difference rounding by dt, and the neutral modes' noise (the step check's
+#: absolute bound) reaches 3.5e-3 1/s
+AT_HALF_MS = {"run.timestep": "0.5 ms"}
 
 
 @pytest.fixture(scope="module")
 def full():
-  return Linearisation(load_case(NOMINAL), "full", H)
+  return Linearisation(load_case(NOMINAL, overrides=AT_HALF_MS), "full", H)
 
 
 @pytest.fixture(scope="module")
 def reefed():
-  return Linearisation(load_case(NOMINAL), "reefed", H)
+  return Linearisation(load_case(NOMINAL, overrides=AT_HALF_MS), "reefed", H)
 
 
 def test_trim_is_the_terminal_descent(full):

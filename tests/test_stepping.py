@@ -35,10 +35,18 @@ class _Traced(StepSchedule):
 
 
 @pytest.fixture(scope="module")
+def fixed_run():
+  """The nominal case at the fixed 0.5 ms step (run.settled_timestep = false): its summary.
+  These tests hold the schedule to the fixed run of its own fine step; 0.5 ms (not the case's
+  0.25 ms) halves their cost and keeps the figures they were measured at."""
+  case = load_case(NOMINAL, overrides={"run.timestep": "0.5 ms", "run.settled_timestep": False})
+  return Simulation(case).run()
+
+
+@pytest.fixture(scope="module")
 def settled_run():
-  """The nominal case with run.settled_timestep = 5 ms: (summary, [(t, dt, reason)])."""
-  case = load_case(NOMINAL)
-  case.run.settled_timestep = SETTLED
+  """The nominal case at 0.5 ms with run.settled_timestep = 5 ms: (summary, [(t, dt, reason)])."""
+  case = load_case(NOMINAL, overrides={"run.timestep": "0.5 ms", "run.settled_timestep": "5 ms"})
   with pytest.MonkeyPatch.context() as mp:
     mp.setattr(simulate, "StepSchedule", _Traced)
     sim = Simulation(case)
@@ -46,14 +54,14 @@ def settled_run():
   return summary, sim.trace
 
 
-def test_settled_step_keeps_the_fixed_step_peaks_and_descent(nominal_run, settled_run):
+def test_settled_step_keeps_the_fixed_step_peaks_and_descent(fixed_run, settled_run):
   """The settled step only replaces the fine one where nothing changes fast: every peak falls
   in a fine-step window, and the descent between events is smooth, RK4's error there of order
   (w dt)^4 for the slowest motions (the pendulum, w ~ 2 rad/s: (0.01)^4 = 1e-8).
   Measured: the peaks equal to 1e-9, the height lost 4e-11 relative. Tolerance 1e-6: far inside
   the issue's 0.3 % (peaks) and 0.1 % (descent), and a transient taken at 5 ms (the snatch is
   +0.7 % already at 1 ms, docs/verification.md) would fail it by three orders."""
-  fixed, _ = nominal_run
+  fixed = fixed_run
   s, _ = settled_run
   assert s["status"] == "complete" and s["warnings"] == []
   assert set(s["peaks"]) == set(fixed["peaks"])
