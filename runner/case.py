@@ -79,6 +79,10 @@ SCHEMA = Section({
         "integrator": Choice(default="RK4", options=("RK4", "implicitfast", "Euler")),
         "log_rate": Quantity(dim=RATE, default="200 Hz", gt=0.0, ge=1e-3),  # >= one sample per 1000 s
         "end_time": QuantityOrOff(dim=T, default=False, gt=0.0),
+        "force_model": Choice(default="native", options=("native", "python"),
+                              doc="\"native\": the compiled force callback (runner/native/"
+                              "forces.c, docs/native.md); \"python\": the reference "
+                              "implementation (runner/forces.py), same results to rounding"),
     }),
     "switches": Section({
         "gravity": Flag(default=True),

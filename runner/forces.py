@@ -38,14 +38,22 @@ from chutedyn.aero.mortar import Mortar
 
 @contextlib.contextmanager
 def installed(callback):
-  """Installs `callback` as mjcb_passive for the duration of the block, then removes it."""
+  """Installs `callback` as mjcb_passive for the duration of the block, then removes it.
+
+  A callback with an `mjcb` attribute (runner/native.py NativeForceModel) is installed as that
+  raw C function pointer, after its `install()`; its `uninstall()` runs at the end."""
   if mujoco.get_mjcb_passive() is not None:
     raise RuntimeError("an mjcb_passive callback is already installed")
-  mujoco.set_mjcb_passive(callback)
+  native = getattr(callback, "mjcb", None)
+  if native is not None:
+    callback.install()
+  mujoco.set_mjcb_passive(callback if native is None else native)
   try:
     yield callback
   finally:
     mujoco.set_mjcb_passive(None)
+    if native is not None:
+      callback.uninstall()
 
 
 class BlendedStage:

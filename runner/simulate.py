@@ -192,9 +192,13 @@ class Simulation:
     self.canopy = runs[0].state
     self.riser = self.risers[0]
     self.mortar = self.mortars[0]
-    self.forces = ForceModel(m, atmosphere=self.atmosphere, vehicle=self.vehicle, slots=slots,
-                             parachute_aero=c.switches.parachute_aero,
-                             spv_aero=c.switches.spv_aero)
+    model_class = self._force_model_class(c.run.force_model)
+    self.forces = model_class(m, atmosphere=self.atmosphere, vehicle=self.vehicle, slots=slots,
+                              parachute_aero=c.switches.parachute_aero,
+                              spv_aero=c.switches.spv_aero)
+    #: the force model that runs ("native" or "python"; "python" when native was asked for
+    #: but cannot be built here: `force_model_note` says why)
+    self.force_model = "native" if getattr(self.forces, "native", False) else "python"
     for i, (inst, decl, _, _) in enumerate(self._instances):
       # nothing acts on a stowed pack until it is deployed; a pack deployed at t = 0 (in its
       # mortar tube) has its riser and apparent mass from the start, as before issue 11
@@ -221,6 +225,22 @@ class Simulation:
     self._ran = False
 
   # --- layout ----------------------------------------------------------------------------------
+  force_model_note: str | None = None
+
+  def _force_model_class(self, name: str):
+    """ForceModel ("python", runner/forces.py) or NativeForceModel ("native",
+    runner/native.py); without a C compiler the native one falls back to Python, saying so."""
+    if name == "python":
+      return ForceModel
+    from chutedyn.runner import native
+    if not native.available():
+      self.force_model_note = (f"run.force_model = \"native\" falls back to \"python\": "
+                               f"{native.unavailable_reason()}")
+      import warnings
+      warnings.warn(self.force_model_note, RuntimeWarning, stacklevel=3)
+      return ForceModel
+    return native.NativeForceModel
+
   def _anchor_mass(self, spec) -> float:
     att = spec.riser.attach
     if att.endswith(".apex"):
@@ -442,6 +462,7 @@ class Simulation:
     log = self._open_log(files, run_id) if files else None
     scene = SceneBuilder(m, self.runs[0].stages[-1].drag_area) if log else None
     hold = PeakHold()
+    native_check = getattr(fm, "check_error", None)
     start_events = seq.start(None)  # the events due at t = 0 (the first mortar fire)
     if log:
       self._log_events(log, start_events)
@@ -462,6 +483,8 @@ class Simulation:
               fm.mortar_force[i] = force if s0 <= steps < s0 + n else 0.0
             try:
               mujoco.mj_step(m, d)
+              if native_check is not None:
+                native_check()
             except OutsideAtmosphere as err:  # the state left any physical range
               raise Diverged(f"simulation diverged at t = {d.time:.4f} s in phase "
                              f"'{seq.phase}': {err}", d.time, seq.phase, snap) from err

@@ -1,0 +1,577 @@
+"""The native force model: runner/native/forces.c, built with the machine's C compiler on first
+use and loaded by ctypes; its callback is installed in MuJoCo as a raw C function pointer, so
+MuJoCo calls it with no Python in between (docs/native.md).
+
+`NativeForceModel` has the interface of runner/forces.py ForceModel (the readable reference,
+which it subclasses for the layout and the snapshot's geometry): the sequence sets
+`mortar_force`, `riser_on` and `apparent_on` (numpy views of the C context), the canopies'
+CanopyState (stages, filling, aero_on) and reads `snap`, `work` and the Riser and Filling
+objects, which are kept in step with the C state at every step boundary (`capture = True`
+pushes what Python changed; reading `snap` after the step pulls what C advanced).
+
+Build cache: the shared object is compiled from the source shipped in the package into
+$CHUTEDYN_NATIVE_CACHE, else $XDG_CACHE_HOME/chutedyn/native, else ~/.cache/chutedyn/native,
+under a name keyed by the source's hash, the MuJoCo version and the flags, so a changed source
+or a new MuJoCo rebuilds it. The compiler is $CC, else cc, else gcc. Without one (or when the
+build fails), `available()` is False with the reason in `unavailable_reason()`, and a run that
+asked for "native" falls back to "python" with that message (runner/simulate.py).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import types
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from chutedyn.aero import apparent_mass as am
+from chutedyn.runner.forces import BlendedStage, ForceModel
+
+SOURCE = Path(__file__).with_name("native") / "forces.c"
+#: no FMA contraction and no fast-math: the arithmetic is the Python reference's, operation by
+#: operation (docs/native.md, "Agreement")
+CFLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-std=c11",
+          "-D_DEFAULT_SOURCE"]
+
+NC = 8        # CD_NC
+NODES = 64    # CD_NODES
+NEV = 8       # CD_NEV
+NW = 7        # CD_NW
+WORK_KEYS = ("drag", "riser", "riser_damping", "ripstitch", "apparent_mass_flux",
+             "aero_rotation_spv", "aero_rotation_parachute")
+
+_c_int, _c_double, _p = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
+
+
+class _Tab1(ctypes.Structure):
+  _fields_ = [("x", _p), ("y", _p), ("n", _c_int), ("pad", _c_int)]
+
+
+class _Tab2(ctypes.Structure):
+  _fields_ = [("x", _p), ("y", _p), ("z", _p), ("nx", _c_int), ("ny", _c_int)]
+
+
+class _Node(ctypes.Structure):
+  _fields_ = [("kind", _c_int), ("a", _c_int), ("b", _c_int), ("has_cmq", _c_int),
+              ("w", _c_double), ("area", _c_double), ("drag_area", _c_double),
+              ("ct", _Tab1), ("cn", _Tab1), ("cm", _Tab1), ("cmq", _Tab1)]
+
+
+class _Filling(ctypes.Structure):
+  _fields_ = [(n, _c_int) for n in ("present", "has_tf", "has_distance", "has_open")] + \
+      [(n, _c_double) for n in ("t0", "exponent", "t_f", "distance", "peak_weight", "decay",
+                                "speed", "s", "t", "v", "open_time")]
+
+
+class _Event(ctypes.Structure):
+  _fields_ = [("kind", _c_int), ("index", _c_int)] + \
+      [(n, _c_double) for n in ("t", "strength", "tension", "released", "energy", "torn")]
+
+
+class _Riser(ctypes.Structure):
+  _fields_ = [("length", _c_double), ("strain", _p), ("load", _p), ("energy", _p),
+              ("nb", _c_int), ("nties", _c_int),
+              ("slope0", _c_double), ("damping", _c_double), ("hysteresis", _c_double),
+              ("hysteresis_rate", _c_double), ("tie_strength", _p), ("tie_length", _p)] + \
+      [(n, _c_int) for n in ("has_rip", "broken", "rip_started", "cap_source", "viscous_tear",
+                             "pad")] + \
+      [(n, _c_double) for n in ("rip_force", "rip_stroke", "step", "torn", "slide_rate",
+                                "t_state", "tie_energy", "rip_energy", "stowed", "held", "cap")]
+
+
+class _Canopy(ctypes.Structure):
+  _fields_ = [(n, _c_int) for n in ("body", "dof", "tendon", "aoa_ref", "has_apparent", "form",
+                                    "has_after", "a_root", "b_root", "nevents")] + \
+      [(n, _c_double) for n in ("lm", "zref", "r_full", "cds_full", "k_axial", "k_normal",
+                                "k_inertia_axial", "k_inertia_normal")] + \
+      [("slots", _c_int * 9), ("pad", _c_int), ("added", _c_double * 9),
+       ("after", _c_double * 9), ("fill", _Filling), ("riser", _Riser),
+       ("l0_before", _c_double), ("spring_work", _c_double), ("events", _Event * NEV)] + \
+      [(n, _c_double) for n in ("rho", "sound", "q", "alpha", "speed", "cm_speed", "cds",
+                                "cds_dot", "blend")] + \
+      [(n, _c_double * k) for n, k in (("force_world", 3), ("moment_body", 3), ("masses", 8),
+                                       ("vel_body", 3), ("am_force", 3), ("am_moment", 3))] + \
+      [(n, _c_double) for n in ("ten_length", "ten_rate", "tension", "elastic", "damp",
+                                "mortar", "stored")]
+
+
+class _Ctx(ctypes.Structure):
+  _fields_ = [(n, _c_int) for n in ("nc", "spv", "spv_dof", "spv_aero", "parachute_aero",
+                                    "nweights", "stage", "first", "has_vehicle", "has_veh_cmq",
+                                    "error", "pad")] + \
+      [("weights", _c_double * 4), ("veh_area", _c_double), ("veh_length", _c_double),
+       ("veh_ct", _Tab2), ("veh_cn", _Tab2), ("veh_xcp", _Tab2), ("veh_cmq", _Tab2),
+       ("atm_zmin", _c_double), ("atm_step", _c_double), ("atm_rho", _p), ("atm_a", _p),
+       ("atm_n", _c_int), ("pad2", _c_int), ("error_z", _c_double),
+       ("work", _c_double * NW), ("work_step", _c_double * NW), ("mortar", _c_double * NC),
+       ("riser_on", ctypes.c_ubyte * NC), ("apparent_on", ctypes.c_ubyte * NC),
+       ("aero_on", ctypes.c_ubyte * NC), ("nodes", _Node * NODES), ("c", _Canopy * NC)] + \
+      [(n, _c_double) for n in ("spv_rho", "spv_mach", "spv_q", "spv_alpha", "spv_speed",
+                                "spv_ct", "spv_cn", "spv_xcp")] + \
+      [("spv_force_world", _c_double * 3), ("spv_moment_body", _c_double * 3),
+       ("snap_time", _c_double)] + \
+      [(n, _p) for n in ("s_qpos", "s_qvel", "s_xpos", "s_xquat", "s_xmat", "s_xipos",
+                         "s_site_xpos", "s_wrap_xpos", "s_wrap_obj", "s_ten_wrapadr",
+                         "s_ten_wrapnum")]
+
+
+# --- build and load --------------------------------------------------------------------------
+_lib = None
+_why_not: str | None = None
+
+
+def _cache_dir() -> Path:
+  env = os.environ.get("CHUTEDYN_NATIVE_CACHE")
+  if env:
+    return Path(env)
+  base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+  return Path(base) / "chutedyn" / "native"
+
+
+def _mujoco_paths() -> tuple[Path, Path]:
+  """(include folder, libmujoco.so) of the installed mujoco wheel."""
+  root = Path(mujoco.__file__).parent
+  libs = sorted(root.glob("libmujoco.so*"))
+  if not libs:
+    raise FileNotFoundError(f"no libmujoco.so in {root}")
+  return root / "include", libs[0]
+
+
+def _compiler() -> str | None:
+  for cc in (os.environ.get("CC"), "cc", "gcc"):
+    if cc and shutil.which(cc):
+      return cc
+  return None
+
+
+def library_path() -> Path:
+  """Where the shared object for this source, MuJoCo version and flags lives (built or not)."""
+  key = hashlib.sha256(SOURCE.read_bytes() + mujoco.__version__.encode()
+                       + " ".join(CFLAGS).encode()).hexdigest()[:16]
+  return _cache_dir() / f"forces-{key}.so"
+
+
+def build(force: bool = False) -> Path:
+  """Compiles forces.c into the cache (atomically: a temporary file, then a rename) and
+  returns its path. Raises RuntimeError with the compiler's message when it cannot."""
+  out = library_path()
+  if out.exists() and not force:
+    return out
+  cc = _compiler()
+  if cc is None:
+    raise RuntimeError("no C compiler found (set CC, or install gcc)")
+  inc, lib = _mujoco_paths()
+  out.parent.mkdir(parents=True, exist_ok=True)
+  fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+  os.close(fd)
+  cmd = [cc, *CFLAGS, f"-I{inc}", str(SOURCE), "-o", tmp, str(lib),
+         f"-Wl,-rpath,{lib.parent}", "-lm"]
+  res = subprocess.run(cmd, capture_output=True, text=True)
+  if res.returncode != 0:
+    os.unlink(tmp)
+    raise RuntimeError(f"building {SOURCE.name} failed ({' '.join(cmd)}):\n{res.stderr}")
+  os.replace(tmp, out)
+  return out
+
+
+def load():
+  """The loaded library (built on first use); raises RuntimeError when it cannot be."""
+  global _lib, _why_not
+  if _lib is not None:
+    return _lib
+  if _why_not is not None:
+    raise RuntimeError(_why_not)
+  try:
+    lib = ctypes.CDLL(str(build()))
+  except (RuntimeError, OSError) as err:
+    _why_not = f"native force model unavailable: {err}"
+    raise RuntimeError(_why_not) from None
+  for name in ("cd_sizeof_ctx", "cd_sizeof_canopy", "cd_sizeof_node"):
+    getattr(lib, name).restype = _c_int
+  sizes = (lib.cd_sizeof_ctx(), lib.cd_sizeof_canopy(), lib.cd_sizeof_node())
+  mine = (ctypes.sizeof(_Ctx), ctypes.sizeof(_Canopy), ctypes.sizeof(_Node))
+  if sizes != mine:  # the ctypes mirror and the C struct disagree: a defect, not a fallback
+    raise AssertionError(f"native context layout mismatch: C {sizes}, ctypes {mine}")
+  lib.cd_install.argtypes = [ctypes.c_void_p]
+  lib.cd_install.restype = None
+  lib.cd_evaluate.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+  lib.cd_evaluate.restype = None
+  lib.cd_hypot.argtypes = [_c_double, _c_double]
+  lib.cd_hypot.restype = _c_double
+  _lib = lib
+  return lib
+
+
+def available() -> bool:
+  """True when the native model can be built and loaded here."""
+  try:
+    load()
+    return True
+  except RuntimeError:
+    return False
+
+
+def unavailable_reason() -> str | None:
+  return None if available() else _why_not
+
+
+def _ptr(a: np.ndarray) -> int:
+  return a.ctypes.data
+
+
+def _model_ptr(m) -> int:
+  return m._address
+
+
+def _data_ptr(d) -> int:
+  return d._address
+
+
+# --- the force model ---------------------------------------------------------------------------
+_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
+_EVENT_NAMES = {1: "break_tie", 2: "ripstitch_start", 3: "ripstitch_end"}
+
+
+class NativeForceModel(ForceModel):
+  """ForceModel's interface, evaluated by runner/native/forces.c (same arguments)."""
+
+  native = True
+
+  def __init__(self, m, **kw):
+    lib = load()
+    ctx = _Ctx()
+    self._ctx = ctx
+    self._pending = False
+    self._snap_native: dict = {}
+    super().__init__(m, **kw)
+    self._lib = lib
+    self._m = m
+    n = len(self.slots)
+    if n > NC:
+      raise ValueError(f"the native force model takes at most {NC} canopies, got {n}")
+    self._keep: list = []   # arrays the C context points into
+    self._ctx_ptr = ctypes.addressof(ctx)
+    ctx.nc = n
+    ctx.spv, ctx.spv_dof = self.spv, self.spv_dof
+    ctx.spv_aero, ctx.parachute_aero = int(self.spv_aero), int(self.parachute_aero)
+    ctx.nweights = len(self._weights)
+    for k, w in enumerate(self._weights):
+      ctx.weights[k] = w
+    veh = self.vehicle
+    if veh is not None:
+      ctx.has_vehicle = 1
+      ctx.veh_area, ctx.veh_length = veh.reference_area, veh.length
+      for name in ("c_t", "c_n", "x_cp", "c_mq"):
+        tab = getattr(veh, name)
+        if tab is not None:
+          self._tab2(getattr(ctx, {"c_t": "veh_ct", "c_n": "veh_cn", "x_cp": "veh_xcp",
+                                   "c_mq": "veh_cmq"}[name]), tab)
+      ctx.has_veh_cmq = int(veh.c_mq is not None)
+    atm = self.atm
+    ctx.atm_zmin, ctx.atm_step, ctx.atm_n = atm.z_min, atm.step, atm.n
+    ctx.atm_rho = _ptr(self._arr(atm._rho))
+    ctx.atm_a = _ptr(self._arr(atm._a))
+    # the snapshot's copies of mjData (forces.c cd_evaluate)
+    self._sd = types.SimpleNamespace(
+        qpos=np.zeros(m.nq), qvel=np.zeros(m.nv), xpos=np.zeros((m.nbody, 3)),
+        xquat=np.zeros((m.nbody, 4)), xmat=np.zeros((m.nbody, 9)), xipos=np.zeros((m.nbody, 3)),
+        site_xpos=np.zeros((max(m.nsite, 1), 3)), wrap_xpos=np.zeros((max(m.nwrap, 1), 6)),
+        wrap_obj=np.zeros((max(m.nwrap, 1), 2), dtype=np.int32),
+        ten_wrapadr=np.zeros(max(m.ntendon, 1), dtype=np.int32),
+        ten_wrapnum=np.zeros(max(m.ntendon, 1), dtype=np.int32))
+    for k, v in vars(self._sd).items():
+      setattr(ctx, f"s_{k}", _ptr(v))
+    for i, s in enumerate(self.slots):
+      cp = ctx.c[i]
+      cp.body, cp.dof, cp.tendon = self.c_body[i], self.c_dof[i], self.c_tendon[i]
+      cp.aoa_ref, cp.lm, cp.zref = int(self.c_aoa_ref[i]), self.c_lm[i], self.c_zref[i]
+      law = self.c_apparent[i]
+      if law is not None:
+        cp.has_apparent = 1
+        cp.form = 0 if self.c_form[i] == am.KIRCHHOFF else 1
+        cp.r_full, cp.cds_full = law.full_radius, law.full_drag_area
+        cp.k_axial, cp.k_normal = law.k_axial, law.k_normal
+        cp.k_inertia_axial, cp.k_inertia_normal = law.k_inertia_axial, law.k_inertia_normal
+        for k, sl in enumerate(self.c_injector[i].slots):
+          cp.slots[k] = int(sl)
+      self._push_riser_constants(i)
+      self._push_riser_state(i)
+    # the Python-side per-canopy lists become views of the C context
+    self.c_mortar = np.ctypeslib.as_array(ctx.mortar)[:n]
+    self.riser_on = np.ctypeslib.as_array(ctx.riser_on)[:n].view(np.bool_)
+    self.apparent_on = np.ctypeslib.as_array(ctx.apparent_on)[:n].view(np.bool_)
+    self.riser_on[:] = True
+    self.apparent_on[:] = True
+    self._stages_seen: list = [None] * n
+    self._fill_seen: list = [None] * n
+    self._push_canopies()
+    #: mjcb_passive as a raw C function pointer (installed by runner/forces.py `installed`)
+    self.mjcb = _CALLBACK(ctypes.cast(lib.cd_passive, ctypes.c_void_p).value)
+
+  def install(self) -> None:
+    """Points the process-global C callback at this model's context."""
+    self._lib.cd_install(self._ctx_ptr)
+
+  def uninstall(self) -> None:
+    self._lib.cd_install(None)
+
+  # --- building the context ------------------------------------------------------------------
+  def _arr(self, values, dtype=float) -> np.ndarray:
+    a = np.ascontiguousarray(np.asarray(values, dtype=dtype))
+    self._keep.append(a)
+    return a
+
+  def _tab1(self, t: "_Tab1", table) -> None:
+    t.x, t.y, t.n = _ptr(self._arr(table.x)), _ptr(self._arr(table.y)), len(table.x)
+
+  def _tab2(self, t: "_Tab2", table) -> None:
+    t.x, t.y = _ptr(self._arr(table.x)), _ptr(self._arr(table.y))
+    t.z = _ptr(self._arr(table.z))
+    t.nx, t.ny = len(table.x), len(table.y)
+
+  def _push_riser_constants(self, i: int) -> None:
+    r, cr = self.c_riser[i], self._ctx.c[i].riser
+    b = r.backbone
+    cr.length = r.length
+    cr.strain, cr.load = _ptr(self._arr(b._s)), _ptr(self._arr(b._f))
+    cr.energy = _ptr(self._arr(b._energy))
+    cr.nb, cr.slope0 = len(b._s), b.slope0
+    cr.damping, cr.hysteresis, cr.hysteresis_rate = r.damping, r.hysteresis, r.hysteresis_rate
+    cr.nties = len(r.ties)
+    cr.tie_strength = _ptr(self._arr([t.strength for t in r.ties] or [0.0]))
+    cr.tie_length = _ptr(self._arr([t.length for t in r.ties] or [0.0]))
+    cr.has_rip = int(r.ripstitch is not None)
+    if r.ripstitch is not None:
+      cr.rip_force, cr.rip_stroke = r.ripstitch.force, r.ripstitch.stroke
+
+  _RISER_STATE = ("broken", "torn", "slide_rate", "t_state", "tie_energy", "rip_energy")
+
+  def _push_riser_state(self, i: int) -> None:
+    r, cr = self.c_riser[i], self._ctx.c[i].riser
+    for k in self._RISER_STATE:
+      setattr(cr, k, getattr(r, k))
+    cr.step = r.step
+    cr.stowed, cr.rip_started, cr.held = r._stowed, int(r._rip_started), r._held
+    cr.cap = r.cap
+    cr.cap_source = {None: 0, "break_tie": 1, "ripstitch": 2}[r.cap_source]
+    cr.viscous_tear = int(r.viscous_tear)
+    self._ctx.c[i].spring_work = self._spring_work[i]
+
+  def _pull_riser_state(self, i: int) -> None:
+    r, cr = self.c_riser[i], self._ctx.c[i].riser
+    r.broken, r.torn, r.slide_rate, r.t_state = cr.broken, cr.torn, cr.slide_rate, cr.t_state
+    r.tie_energy, r.rip_energy = cr.tie_energy, cr.rip_energy
+    r._stowed, r._rip_started, r._held = cr.stowed, bool(cr.rip_started), cr.held
+    r.cap = cr.cap
+    r.cap_source = (None, "break_tie", "ripstitch")[cr.cap_source]
+    r.viscous_tear = bool(cr.viscous_tear)
+
+  def _node(self, stage, pool: list) -> int:
+    """Appends the stage (a StageCoefficients or a BlendedStage tree) to the node pool."""
+    k = len(pool)
+    if k >= NODES:
+      raise ValueError(f"more than {NODES} stage nodes: too many nested fillings")
+    nd = self._ctx.nodes[k]
+    pool.append(stage)
+    nd.drag_area = stage.drag_area
+    if isinstance(stage, BlendedStage):
+      nd.kind, nd.w = 1, stage.w
+      nd.a = self._node(stage.a, pool)
+      nd.b = self._node(stage.b, pool)
+      nd.has_cmq = int(stage.c_mq is not None)
+    else:
+      nd.kind, nd.area = 0, stage.reference_area
+      self._tab1(nd.ct, stage.c_t)
+      self._tab1(nd.cn, stage.c_n)
+      self._tab1(nd.cm, stage.c_m)
+      nd.has_cmq = int(stage.c_mq is not None)
+      if stage.c_mq is not None:
+        self._tab1(nd.cmq, stage.c_mq)
+    return k
+
+  def _push_canopies(self) -> None:
+    """Pushes what the sequence may have changed since the last step: stages (rebuilding the
+    node pool when any canopy's stage objects changed), filling, aero_on."""
+    ctx = self._ctx
+    rebuild = False
+    for i, st in enumerate(self.c_state):
+      ctx.aero_on[i] = int(bool(st.aero_on))
+      seen = self._stages_seen[i]
+      if seen is None or seen[0] is not st.stage_a or seen[1] is not st.stage_b:
+        rebuild = True
+      if st.filling is not self._fill_seen[i]:
+        self._push_filling(i, st.filling)
+    if rebuild:
+      if len(self._keep) > 4096:  # stale tables of earlier pools
+        self._keep = self._keep[-2048:]
+      pool: list = []
+      for i, st in enumerate(self.c_state):
+        ctx.c[i].a_root = self._node(st.stage_a, pool)
+        ctx.c[i].b_root = self._node(st.stage_b, pool)
+        self._stages_seen[i] = (st.stage_a, st.stage_b)
+
+  def _push_filling(self, i: int, f) -> None:
+    cf = self._ctx.c[i].fill
+    self._fill_seen[i] = f
+    if f is None:
+      cf.present = 0
+      return
+    cf.present = 1
+    cf.t0, cf.exponent, cf.peak_weight, cf.decay, cf.speed = (f.t0, f.exponent, f.peak_weight,
+                                                              f.decay, f.speed)
+    cf.has_tf, cf.t_f = int(f.t_f is not None), f.t_f if f.t_f is not None else 0.0
+    cf.has_distance = int(f.distance is not None)
+    cf.distance = f.distance if f.distance is not None else 0.0
+    cf.s, cf.t, cf.v = f._s, f._t, f._v
+    cf.has_open = int(f.open_time is not None)
+    cf.open_time = f.open_time if f.open_time is not None else 0.0
+
+  def _pull_filling(self, i: int) -> None:
+    f = self._fill_seen[i]
+    if f is None or f.distance is None:
+      return  # "time" progress: advance() changes nothing
+    cf = self._ctx.c[i].fill
+    f._s, f._t, f._v = cf.s, cf.t, cf.v
+    if cf.has_open:
+      f.open_time = cf.open_time
+    if cf.has_tf:
+      f.t_f = cf.t_f
+
+  # --- the step-boundary interface of ForceModel -----------------------------------------------
+  @property
+  def capture(self) -> bool:
+    return self._pending
+
+  @capture.setter
+  def capture(self, value: bool) -> None:
+    if value:
+      self._push_canopies()
+      self._ctx.first = 1
+      self._pending = True
+    else:
+      self._ctx.first = 0
+      self._pending = False
+
+  @property
+  def work(self) -> dict:
+    w = self._ctx.work
+    return {k: w[j] for j, k in enumerate(WORK_KEYS)}
+
+  @work.setter
+  def work(self, value: dict) -> None:
+    for j, k in enumerate(WORK_KEYS):
+      self._ctx.work[j] = value[k]
+
+  @property
+  def snap(self) -> dict:
+    if self._pending and self._ctx.first == 0:
+      self._pending = False
+      self._snap_native = self._build_snap()
+    return self._snap_native
+
+  @snap.setter
+  def snap(self, value: dict) -> None:
+    self._snap_native = value
+
+  def check_error(self) -> None:
+    """Raises OutsideAtmosphere when the callback met an altitude off the table."""
+    ctx = self._ctx
+    if ctx.error:
+      from chutedyn.aero.atmosphere import OutsideAtmosphere
+      z = ctx.error_z
+      ctx.error = 0
+      atm = self.atm
+      raise OutsideAtmosphere(
+          f"altitude {z:.1f} m is outside the atmosphere table "
+          f"[{atm.z_min:.0f}, {atm.z_min + (atm.n - 1) * atm.step:.0f}] m")
+
+  def __call__(self, m, d) -> None:
+    """One evaluation, as MuJoCo's callback would make it (for tests and callers that call
+    the model directly)."""
+    self._lib.cd_evaluate(self._ctx_ptr, _model_ptr(m), _data_ptr(d))
+    self.check_error()
+
+  def _events(self, i: int) -> list:
+    cp = self._ctx.c[i]
+    out = []
+    for k in range(cp.nevents):
+      e = cp.events[k]
+      name = _EVENT_NAMES[e.kind]
+      if e.kind == 1:
+        out.append({"name": name, "t_s": e.t, "index": e.index, "strength_N": e.strength,
+                    "tension_N": e.tension, "released_m": e.released, "energy_J": e.energy})
+      elif e.kind == 2:
+        out.append({"name": name, "t_s": e.t, "torn_m": e.torn, "tension_N": e.tension})
+      else:
+        out.append({"name": name, "t_s": e.t, "torn_m": e.torn})
+    return out
+
+  def _build_snap(self) -> dict:
+    """The snapshot of the step-start call (ForceModel's `snap`, key for key), from the C
+    context and its copies of mjData."""
+    ctx, sd = self._ctx, self._sd
+    cap = []
+    for i in range(len(self.c_body)):
+      self._pull_riser_state(i)
+      self._pull_filling(i)
+      cp = ctx.c[i]
+      self.c_l0_before[i] = cp.l0_before
+      self.c_riser_events[i] = self._events(i)
+      self._spring_work[i] = cp.spring_work
+      body, co = self.c_body[i], self.c_dof[i]
+      rs = self.c_riser[i]
+      v1 = sd.qvel[co:co + 3].tolist()
+      w1 = sd.qvel[co + 3:co + 6].tolist()
+      riser_on = bool(ctx.riser_on[i])
+      cap.append({
+          "name": self.slots[i].name, "rho": cp.rho, "mach": cp.speed / cp.sound, "q": cp.q,
+          "alpha": cp.alpha, "speed": cp.speed, "cm_speed": cp.cm_speed,
+          "cds": cp.cds, "cds_dot": cp.cds_dot, "blend": cp.blend,
+          "force_world": tuple(cp.force_world), "moment_body": tuple(cp.moment_body),
+          "apparent_mass": tuple(cp.masses), "vel_body": tuple(cp.vel_body),
+          "apparent_force_body": tuple(cp.am_force), "apparent_moment_body": tuple(cp.am_moment),
+          "pos": sd.xpos[body].tolist(), "quat": sd.xquat[body].tolist(), "vel": v1,
+          "omega": w1, "R": sd.xmat[body].tolist(),
+          "length": cp.ten_length, "rate": cp.ten_rate, "tension": cp.tension,
+          "elastic": cp.elastic, "damping": cp.damp, "mortar_force": cp.mortar,
+          "unstretched": rs.unstretched, "torn": rs.torn,
+          "unstretched_before_update": cp.l0_before, "ties_broken": rs.broken,
+          "riser_stored": cp.stored, "tie_energy": rs.tie_energy, "rip_energy": rs.rip_energy,
+          "riser_events": self.c_riser_events[i], "riser_on": riser_on})
+    c0 = cap[0]
+    R3 = sd.xmat[self.spv].tolist()
+    so = self.spv_dof
+    snap = self._capture(sd, R3, c0["R"])
+    snap.update({
+        "t": ctx.snap_time, "length": c0["length"], "rate": c0["rate"],
+        "tension": c0["tension"], "elastic": c0["elastic"], "damping": c0["damping"],
+        "mortar_force": c0["mortar_force"], "unstretched": c0["unstretched"],
+        "torn": c0["torn"], "unstretched_before_update": c0["unstretched_before_update"],
+        "ties_broken": c0["ties_broken"], "riser_stored": c0["riser_stored"],
+        "tie_energy": c0["tie_energy"], "rip_energy": c0["rip_energy"],
+        "work": self.work, "riser_events": c0["riser_events"],
+        "spv": {"rho": ctx.spv_rho, "mach": ctx.spv_mach, "q": ctx.spv_q,
+                "alpha": ctx.spv_alpha, "speed": ctx.spv_speed, "C_T": ctx.spv_ct,
+                "C_N": ctx.spv_cn, "x_cp": ctx.spv_xcp,
+                "force_world": tuple(ctx.spv_force_world),
+                "moment_body": tuple(ctx.spv_moment_body), "R": R3},
+        "parachute": c0, "canopies": cap,
+        "bodies": self._bodies(sd),
+    })
+    if self.contact is not None:
+      self.snap_contact(snap, sd, c0)
+    snap["spv"].update(self._body_state(sd, self.spv, sd.qvel[so:so + 3].tolist(),
+                                        sd.qvel[so + 3:so + 6].tolist()))
+    return snap
+
+  def snap_contact(self, snap: dict, sd, c0: dict) -> None:
+    snap["contact"] = self.contact.measure(self._m, sd, c0["tension"],
+                                           c0["length"] > c0["unstretched"])

@@ -1,0 +1,745 @@
+/* chutedyn native force model: runner/forces.py ForceModel.__call__, ported operation by
+ * operation so that its arithmetic is that of the Python reference (IEEE doubles, no FMA
+ * contraction: built with -O2 -ffp-contract=off, never -ffast-math; libm's sqrt, atan2,
+ * tanh, expm1, pow as Python's math uses them; math.hypot as CPython 3.11's vector_norm).
+ *
+ * Layout: one context (struct cd_ctx, mirrored field by field by runner/native.py's ctypes
+ * Structure: change both together) holds the model's constant layout, the per-canopy state
+ * the sequence sets between steps, the state the callback advances (filling clocks, riser
+ * attenuators, work integrals) and the values of the last captured call. mjcb_passive is
+ * process-global in MuJoCo, so the context installed for the callback is process-global too
+ * (cd_install).
+ *
+ * Every law names its source in the Python module it ports:
+ *   aero/tables.py, aero/atmosphere.py, aero/coefficients.py, aero/inflation.py,
+ *   aero/apparent_mass.py, aero/riser.py, runner/forces.py.
+ */
+
+#include <math.h>
+#include <float.h>
+#include <string.h>
+#include <mujoco/mujoco.h>
+
+#define CD_NC 8        /* canopies */
+#define CD_NODES 64    /* stage nodes (plain stages and frozen blends), all canopies */
+#define CD_NEV 8       /* riser events per canopy per step */
+#define CD_NW 7        /* work integrals */
+
+enum { W_DRAG, W_RISER, W_RISER_DAMPING, W_RIPSTITCH, W_AM_FLUX, W_ROT_SPV, W_ROT_PAR };
+enum { EV_BREAK_TIE = 1, EV_RIP_START = 2, EV_RIP_END = 3 };
+enum { CAP_NONE = 0, CAP_TIE = 1, CAP_RIP = 2 };
+
+typedef struct { const double *x, *y; int n; int pad; } tab1;
+typedef struct { const double *x, *y, *z; int nx, ny; } tab2;
+
+typedef struct {
+  int kind;            /* 0 plain stage, 1 blend of nodes a and b at weight w */
+  int a, b;
+  int has_cmq;
+  double w, area, drag_area;
+  tab1 ct, cn, cm, cmq;
+} stage_node;
+
+typedef struct {
+  int present, has_tf, has_distance, has_open;
+  double t0, exponent, t_f, distance, peak_weight, decay, speed;
+  double s, t, v, open_time;
+} filling_t;
+
+typedef struct {
+  int kind, index;
+  double t, strength, tension, released, energy, torn;
+} riser_event;
+
+typedef struct {
+  double length;               /* full unstretched length (m) */
+  const double *strain, *load, *energy;
+  int nb, nties;
+  double slope0, damping, hysteresis, hysteresis_rate;
+  const double *tie_strength, *tie_length;
+  int has_rip, broken, rip_started, cap_source, viscous_tear, pad;
+  double rip_force, rip_stroke, step;
+  double torn, slide_rate, t_state, tie_energy, rip_energy, stowed, held, cap;
+} riser_t;
+
+typedef struct {
+  int body, dof, tendon, aoa_ref, has_apparent, form, has_after, a_root, b_root, nevents;
+  double lm, zref;
+  double r_full, cds_full, k_axial, k_normal, k_inertia_axial, k_inertia_normal;
+  int slots[9], pad;
+  double added[9], after[9];
+  filling_t fill;
+  riser_t riser;
+  double l0_before, spring_work;
+  riser_event events[CD_NEV];
+  /* captured at the last step-start call */
+  double rho, sound, q, alpha, speed, cm_speed, cds, cds_dot, blend;
+  double force_world[3], moment_body[3], masses[8], vel_body[3], am_force[3], am_moment[3];
+  double ten_length, ten_rate, tension, elastic, damp, mortar, stored;
+} canopy_t;
+
+typedef struct {
+  int nc, spv, spv_dof, spv_aero, parachute_aero, nweights, stage, first;
+  int has_vehicle, has_veh_cmq, error, pad;
+  double weights[4];
+  double veh_area, veh_length;
+  tab2 veh_ct, veh_cn, veh_xcp, veh_cmq;
+  double atm_zmin, atm_step;
+  const double *atm_rho, *atm_a;
+  int atm_n, pad2;
+  double error_z;
+  double work[CD_NW], work_step[CD_NW];
+  double mortar[CD_NC];
+  unsigned char riser_on[CD_NC], apparent_on[CD_NC], aero_on[CD_NC];
+  stage_node nodes[CD_NODES];
+  canopy_t c[CD_NC];
+  /* SPV values of the last step-start call */
+  double spv_rho, spv_mach, spv_q, spv_alpha, spv_speed, spv_ct, spv_cn, spv_xcp;
+  double spv_force_world[3], spv_moment_body[3];
+  double snap_time;  /* d->time at the last step-start call (s) */
+  /* copies of mjData at the last step-start call (the state the snapshot describes), into
+   * buffers the caller owns, sized by the model: qpos (nq), qvel (nv), xpos (nbody x 3),
+   * xquat (nbody x 4), xmat (nbody x 9), xipos (nbody x 3), site_xpos (nsite x 3),
+   * wrap_xpos (nwrap x 6), wrap_obj (nwrap x 2), ten_wrapadr, ten_wrapnum (ntendon) */
+  double *s_qpos, *s_qvel, *s_xpos, *s_xquat, *s_xmat, *s_xipos, *s_site_xpos, *s_wrap_xpos;
+  int *s_wrap_obj, *s_ten_wrapadr, *s_ten_wrapnum;
+} cd_ctx;
+
+/* ---- CPython 3.11 math.hypot(x, y) (Modules/mathmodule.c vector_norm) ------------------ */
+typedef struct { double hi, lo; } dl;
+static dl dl_fast_sum(double a, double b) { double x = a + b; dl r = {x, (a - x) + b}; return r; }
+static dl dl_split(double x) {
+  double t = x * 134217729.0; double hi = t - (t - x); dl r = {hi, x - hi}; return r;
+}
+static dl dl_mul(double x, double y) {
+  dl xx = dl_split(x), yy = dl_split(y);
+  double p = xx.hi * yy.hi;
+  double q = xx.hi * yy.lo + xx.lo * yy.hi;
+  double z = p + q;
+  dl r = {z, p - z + q + xx.lo * yy.lo};
+  return r;
+}
+static double vector_norm2(double *vec, double max, int found_nan) {
+  double x, h, scale, csum = 1.0, frac1 = 0.0, frac2 = 0.0;
+  dl pr, sm;
+  int max_e;
+  if (isinf(max)) return max;
+  if (found_nan) return NAN;
+  if (max == 0.0) return max;
+  frexp(max, &max_e);
+  if (max_e < -1023) {
+    for (int i = 0; i < 2; i++) vec[i] /= DBL_MIN;
+    return DBL_MIN * vector_norm2(vec, max / DBL_MIN, found_nan);
+  }
+  scale = ldexp(1.0, -max_e);
+  for (int i = 0; i < 2; i++) {
+    x = vec[i] * scale;
+    pr = dl_mul(x, x);
+    sm = dl_fast_sum(csum, pr.hi);
+    csum = sm.hi;
+    frac1 += pr.lo;
+    frac2 += sm.lo;
+  }
+  h = sqrt(csum - 1.0 + (frac1 + frac2));
+  pr = dl_mul(-h, h);
+  sm = dl_fast_sum(csum, pr.hi);
+  csum = sm.hi;
+  frac1 += pr.lo;
+  frac2 += sm.lo;
+  x = csum - 1.0 + (frac1 + frac2);
+  h += x / (2.0 * h);
+  return h / scale;
+}
+double cd_hypot(double a, double b) {
+  double v[2] = {fabs(a), fabs(b)};
+  int nan = isnan(v[0]) || isnan(v[1]);
+  double max = 0.0;
+  for (int i = 0; i < 2; i++) if (!isnan(v[i]) && v[i] > max) max = v[i];
+  return vector_norm2(v, max, nan);
+}
+
+static inline double pmax(double a, double b) { return b > a ? b : a; }  /* Python max(a, b) */
+static inline double pmin(double a, double b) { return b < a ? b : a; }  /* Python min(a, b) */
+
+/* ---- aero/tables.py ---------------------------------------------------------------------- */
+static int bisect_right(const double *a, int n, double x) {
+  int lo = 0, hi = n;
+  while (lo < hi) { int mid = (lo + hi) / 2; if (x < a[mid]) hi = mid; else lo = mid + 1; }
+  return lo;
+}
+static double tab1_eval(const tab1 *t, double x) {
+  const double *xs = t->x, *ys = t->y;
+  int n = t->n;
+  if (x <= xs[0]) return ys[0];
+  if (x >= xs[n - 1]) return ys[n - 1];
+  int i = bisect_right(xs, n, x) - 1;
+  if (i > n - 2) i = n - 2;  /* NaN only (Python raises there; the run diverges anyway) */
+  double f = (x - xs[i]) / (xs[i + 1] - xs[i]);
+  return ys[i] + f * (ys[i + 1] - ys[i]);
+}
+static void cell(const double *axis, int n, double v, int *i, double *f) {
+  if (v <= axis[0]) { *i = 0; *f = 0.0; return; }
+  if (v >= axis[n - 1]) { *i = n - 2; *f = 1.0; return; }
+  int k = bisect_right(axis, n, v) - 1;
+  if (k > n - 2) k = n - 2;
+  *i = k;
+  *f = (v - axis[k]) / (axis[k + 1] - axis[k]);
+}
+static double tab2_eval(const tab2 *t, double x, double y) {
+  int i, j; double fx, fy;
+  cell(t->x, t->nx, x, &i, &fx);
+  cell(t->y, t->ny, y, &j, &fy);
+  const double *z = t->z; int k = t->ny;
+  double z0 = z[i * k + j] + fy * (z[i * k + j + 1] - z[i * k + j]);
+  double z1 = z[(i + 1) * k + j] + fy * (z[(i + 1) * k + j + 1] - z[(i + 1) * k + j]);
+  return z0 + fx * (z1 - z0);
+}
+
+/* ---- aero/atmosphere.py ------------------------------------------------------------------ */
+static int atm_index(cd_ctx *c, double z, int *i, double *f) {
+  double s = (z - c->atm_zmin) / c->atm_step;
+  if (!(0.0 <= s && s <= (double)(c->atm_n - 1))) {
+    if (!c->error) { c->error = 1; c->error_z = z; }
+    *i = 0; *f = 0.0;
+    return 0;
+  }
+  int k = (int)s;
+  if (k > c->atm_n - 2) k = c->atm_n - 2;
+  *i = k; *f = s - (double)k;
+  return 1;
+}
+static void atm_rho_a(cd_ctx *c, double z, double *rho, double *a) {
+  int i; double f;
+  atm_index(c, z, &i, &f);
+  const double *r = c->atm_rho, *s = c->atm_a;
+  *rho = r[i] + f * (r[i + 1] - r[i]);
+  *a = s[i] + f * (s[i + 1] - s[i]);
+}
+static double atm_gradient(cd_ctx *c, double z) {
+  int i; double f;
+  atm_index(c, z, &i, &f);
+  return (c->atm_rho[i + 1] - c->atm_rho[i]) / c->atm_step;
+}
+
+/* ---- aero/coefficients.py ---------------------------------------------------------------- */
+static void angle_of_attack(double u, double v, double w, double *alpha, double *ex, double *ey,
+                            double *speed) {
+  double c = cd_hypot(u, v);
+  *speed = sqrt(c * c + w * w);
+  *alpha = atan2(c, w);
+  if (c > 0.0) { *ex = u / c; *ey = v / c; } else { *ex = 1.0; *ey = 0.0; }
+}
+
+static void node_cta(const cd_ctx *c, int k, double alpha, double *t, double *n, double *m) {
+  const stage_node *s = &c->nodes[k];
+  if (s->kind == 0) {
+    double a = s->area;
+    *t = a * tab1_eval(&s->ct, alpha);
+    *n = a * tab1_eval(&s->cn, alpha);
+    *m = a * tab1_eval(&s->cm, alpha);
+    return;
+  }
+  double ta, na, ma, tb, nb, mb, w = s->w;
+  node_cta(c, s->a, alpha, &ta, &na, &ma);
+  node_cta(c, s->b, alpha, &tb, &nb, &mb);
+  *t = ta + w * (tb - ta);
+  *n = na + w * (nb - na);
+  *m = ma + w * (mb - ma);
+}
+static double node_dta(const cd_ctx *c, int k, double alpha) {
+  const stage_node *s = &c->nodes[k];
+  if (s->kind == 0) return s->has_cmq ? s->area * tab1_eval(&s->cmq, alpha) : 0.0;
+  double da = node_dta(c, s->a, alpha), db = node_dta(c, s->b, alpha);
+  return da + s->w * (db - da);
+}
+
+/* ---- aero/inflation.py ------------------------------------------------------------------- */
+static void filling_advance(filling_t *f, double t, double speed) {
+  if (!f->has_distance || t <= f->t) {
+    if (f->has_distance && t <= f->t0) f->v = speed;
+    return;
+  }
+  double s0 = f->s;
+  f->s += 0.5 * (f->v + speed) * (t - f->t);
+  if (!f->has_open && f->s >= f->distance) {
+    double fr = (f->distance - s0) / (f->s - s0);
+    f->open_time = f->t + fr * (t - f->t);
+    f->has_open = 1;
+    f->t_f = f->open_time - f->t0;
+    f->has_tf = 1;
+  }
+  f->t = t; f->v = speed;
+}
+static void filling_weight(const filling_t *f, double t, double *w, double *wdot) {
+  double tau, rate;
+  if (!f->has_distance) {
+    tau = (t - f->t0) / f->t_f; rate = 1.0 / f->t_f;
+  } else if (t <= f->t0) {
+    tau = (t - f->t0) * f->v / f->distance; rate = f->v / f->distance;
+  } else {
+    double s = f->s + f->v * (t - pmax(f->t, f->t0));
+    tau = s / f->distance; rate = f->v / f->distance;
+  }
+  if (tau <= 0.0) { *w = 0.0; *wdot = 0.0; return; }
+  double big_w = f->peak_weight;
+  if (tau < 1.0) {
+    double j = f->exponent;
+    double ww = big_w * pow(tau, j);
+    *w = ww; *wdot = j * ww / tau * rate;
+    return;
+  }
+  double r = f->decay;
+  if (big_w != 1.0 && tau < 1.0 + r) {
+    *w = big_w - (big_w - 1.0) * (tau - 1.0) / r;
+    *wdot = -(big_w - 1.0) / r * rate;
+    return;
+  }
+  *w = 1.0; *wdot = 0.0;
+}
+
+/* ---- aero/riser.py ----------------------------------------------------------------------- */
+static int bb_seg(const riser_t *r, double eps) {
+  int i = 0, n = r->nb - 2;
+  while (i < n && eps > r->strain[i + 1]) i++;
+  return i;
+}
+static double bb_tension(const riser_t *r, double eps) {
+  int i = bb_seg(r, eps);
+  const double *s = r->strain, *f = r->load;
+  return f[i] + (f[i + 1] - f[i]) * (eps - s[i]) / (s[i + 1] - s[i]);
+}
+static double bb_strain_at(const riser_t *r, double tension) {
+  const double *f = r->load, *s = r->strain;
+  int i = 0, n = r->nb - 2;
+  while (i < n && tension > f[i + 1]) i++;
+  return s[i] + (s[i + 1] - s[i]) * (tension - f[i]) / (f[i + 1] - f[i]);
+}
+static double bb_energy(const riser_t *r, double eps) {
+  if (eps <= 0.0) return 0.0;
+  int i = bb_seg(r, eps);
+  return r->energy[i] + 0.5 * (eps - r->strain[i]) * (r->load[i] + bb_tension(r, eps));
+}
+static inline double r_loaded(const riser_t *r) { return r->length - r->stowed; }
+static inline double r_unstretched(const riser_t *r) { return r->length - r->stowed + r->torn; }
+
+static void r_set_cap(riser_t *r) {
+  double cap = INFINITY; int src = CAP_NONE;
+  if (r->broken < r->nties) { cap = r->tie_strength[r->broken]; src = CAP_TIE; }
+  if (r->has_rip && r->torn < r->rip_stroke) {
+    /* min over (value, name) tuples: "break_tie" < "ripstitch" on equal values */
+    if (src == CAP_NONE || r->rip_force < cap) { cap = r->rip_force; src = CAP_RIP; }
+  }
+  r->cap = cap; r->cap_source = src;
+  r->viscous_tear = (src == CAP_RIP && r->damping > 0.0);
+}
+static double r_tangent_stiffness(const riser_t *r, double tension) {
+  double e = bb_strain_at(r, tension);
+  double de = 1e-9 * pmax(1.0, e);
+  return (bb_tension(r, e + de) - bb_tension(r, e)) / de / r_loaded(r);
+}
+static void r_torn_at(const riser_t *r, double t, double *torn, double *sr) {
+  double s = r->slide_rate;
+  if (s == 0.0) { *torn = r->torn; *sr = s; return; }
+  double tn = r->torn + s * pmax(0.0, t - r->t_state);
+  if (tn >= r->rip_stroke) { *torn = r->rip_stroke; *sr = 0.0; return; }
+  *torn = tn; *sr = s;
+}
+static void r_uncapped(const riser_t *r, double x, double rate_el, double *tb, double *tt) {
+  double lref = r_loaded(r);
+  double b = bb_tension(r, x / lref);
+  double t = b;
+  if (r->hysteresis > 0.0) {
+    double unload = tanh(-rate_el / lref / r->hysteresis_rate);
+    if (unload > 0.0) t = b * (1.0 - r->hysteresis * unload);
+  }
+  *tb = b;
+  *tt = pmax(0.0, t + r->damping * rate_el);
+}
+static void r_tension(const riser_t *r, double length, double rate, double t, double *out) {
+  double torn, sr, tb, tt;
+  r_torn_at(r, t, &torn, &sr);
+  double x = length - (r->length - r->stowed + torn);
+  out[0] = out[1] = out[2] = out[3] = 0.0;
+  if (x <= 0.0) return;
+  r_uncapped(r, x, rate - sr, &tb, &tt);
+  double cap = r->cap;
+  if (tt >= cap && r->cap_source == CAP_TIE) return;
+  double te = r->viscous_tear ? tb : pmin(tb, cap);
+  if (tt > cap) tt = cap;
+  out[0] = tt; out[1] = te; out[2] = tt - te; out[3] = sr;
+}
+static double r_stored_energy(const riser_t *r, double length) {
+  double x = length - r_unstretched(r);
+  if (x <= 0.0) return 0.0;
+  double lref = r_loaded(r);
+  double eps = x / lref;
+  if (r->cap < INFINITY && !r->viscous_tear) eps = pmin(eps, bb_strain_at(r, r->cap));
+  return lref * bb_energy(r, eps);
+}
+static riser_event *push_event(canopy_t *cp, int kind, double t) {
+  if (cp->nevents >= CD_NEV) return NULL;
+  riser_event *e = &cp->events[cp->nevents++];
+  memset(e, 0, sizeof(*e));
+  e->kind = kind; e->t = t;
+  return e;
+}
+static void r_update(canopy_t *cp, double length, double rate, double t, double spring_work) {
+  riser_t *r = &cp->riser;
+  riser_event *e;
+  double held = r->held + spring_work;
+  if (r->slide_rate > 0.0) {
+    double sr;
+    r_torn_at(r, t, &r->torn, &sr);
+    r->slide_rate = 0.0;
+    if (r->torn >= r->rip_stroke) {
+      r->torn = r->rip_stroke;
+      if ((e = push_event(cp, EV_RIP_END, t))) e->torn = r->torn;
+      r_set_cap(r);
+    }
+  }
+  r->t_state = t;
+  for (int k = 0; k < r->nties + 2; k++) {
+    if (r->cap == INFINITY) break;
+    double x = length - r_unstretched(r);
+    if (x <= 0.0) break;
+    double lref = r_loaded(r), tb, tt;
+    r_uncapped(r, x, rate, &tb, &tt);
+    double xc = lref * bb_strain_at(r, r->cap);
+    double slip = x - xc;
+    if (tt < r->cap && slip <= 0.0) break;
+    if (r->cap_source == CAP_TIE) {
+      double en = pmax(0.0, held);
+      held = 0.0;
+      r->tie_energy += en;
+      r->broken += 1;
+      double rel = r->tie_length[r->broken - 1];
+      r->stowed -= rel;
+      if ((e = push_event(cp, EV_BREAK_TIE, t))) {
+        e->index = r->broken; e->strength = r->tie_strength[r->broken - 1];
+        e->tension = pmin(tt, r->cap); e->released = rel; e->energy = en;
+      }
+      r_set_cap(r);
+      continue;
+    }
+    if (!r->rip_started) {
+      r->rip_started = 1;
+      if ((e = push_event(cp, EV_RIP_START, t))) { e->torn = r->torn; e->tension = pmin(tt, r->cap); }
+    }
+    if (r->viscous_tear) {
+      double tau = r->damping / r_tangent_stiffness(r, r->cap);
+      double h = r->step;
+      double relax = -expm1(-h / tau);
+      r->slide_rate = pmax(0.0, rate + (x - xc) * relax / h);
+      break;
+    }
+    double dtorn = slip > 0.0 ? pmin(slip, r->rip_stroke - r->torn) : 0.0;
+    r->torn += dtorn;
+    r->rip_energy += r->rip_force * dtorn;
+    if (r->torn >= r->rip_stroke - 1e-12) {
+      r->torn = r->rip_stroke;
+      if ((e = push_event(cp, EV_RIP_END, t))) e->torn = r->torn;
+    }
+    r_set_cap(r);
+    if (dtorn == 0.0) break;
+  }
+  r->held = r_stored_energy(r, length);
+}
+
+/* ---- aero/apparent_mass.py --------------------------------------------------------------- */
+static void am_evaluate(const canopy_t *cp, double rho, double rho_dot, double cds,
+                        double cds_dot, double *o) {
+  if (cds <= 0.0) { for (int k = 0; k < 8; k++) o[k] = 0.0; return; }
+  double r2 = cp->r_full * cp->r_full * cds / cp->cds_full;
+  double rho_v = rho * (2.0 / 3.0) * M_PI * r2 * sqrt(r2);
+  double ma = cp->k_axial * rho_v, mn = cp->k_normal * rho_v;
+  double ia = cp->k_inertia_axial * rho_v * r2, inn = cp->k_inertia_normal * rho_v * r2;
+  double g_m = rho_dot / rho + 1.5 * cds_dot / cds;
+  double g_i = rho_dot / rho + 2.5 * cds_dot / cds;
+  o[0] = ma; o[1] = mn; o[2] = ia; o[3] = inn;
+  o[4] = ma * g_m; o[5] = mn * g_m; o[6] = ia * g_i; o[7] = inn * g_i;
+}
+static void am_inject(canopy_t *cp, const mjModel *m, mjData *d, const double *R,
+                      const double *vb, const double *w, const double *ms, double *f_out,
+                      double *g_out) {
+  double ma = ms[0], mn = ms[1], ia = ms[2], inn = ms[3];
+  double dma = ms[4], dmn = ms[5], dia = ms[6], dinn = ms[7];
+  const int *sl = cp->slots;
+  mjtNum *M = d->M;
+  if (cp->has_after) {
+    int same = 1;
+    for (int k = 0; k < 9; k++) if (M[sl[k]] != cp->after[k]) { same = 0; break; }
+    if (same) for (int k = 0; k < 9; k++) M[sl[k]] = M[sl[k]] - cp->added[k];
+  }
+  double r00 = R[0], r01 = R[1], r02 = R[2], r10 = R[3], r11 = R[4], r12 = R[5];
+  double r20 = R[6], r21 = R[7], r22 = R[8];
+  double dm = ma - mn;
+  double c0 = r02, c1 = r12, c2 = r22;
+  double *add = cp->added;
+  add[0] = mn + dm * c0 * c0;
+  add[1] = dm * c1 * c0;
+  add[2] = mn + dm * c1 * c1;
+  add[3] = dm * c2 * c0;
+  add[4] = dm * c2 * c1;
+  add[5] = mn + dm * c2 * c2;
+  add[6] = inn;
+  add[7] = inn;
+  add[8] = ia;
+  for (int k = 0; k < 9; k++) { M[sl[k]] = M[sl[k]] + add[k]; cp->after[k] = M[sl[k]]; }
+  cp->has_after = 1;
+  mj_factorM(m, d);
+
+  double u = vb[0], v = vb[1], ww = vb[2];
+  double p = w[0], q = w[1], r = w[2];
+  double px = mn * u, py = mn * v, pz = ma * ww;
+  double hx = inn * p, hy = inn * q, hz = ia * r;
+  double gx = -(q * hz - r * hy);
+  double gy = -(r * hx - p * hz);
+  double gz = -(p * hy - q * hx);
+  double fx, fy, fz;
+  if (cp->form == 0) {
+    double wxv0 = q * ww - r * v, wxv1 = r * u - p * ww, wxv2 = p * v - q * u;
+    fx = mn * wxv0 - (q * pz - r * py) - dmn * u;
+    fy = mn * wxv1 - (r * px - p * pz) - dmn * v;
+    fz = ma * wxv2 - (p * py - q * px) - dma * ww;
+    gx += -(v * pz - ww * py) - dinn * p;
+    gy += -(ww * px - u * pz) - dinn * q;
+    gz += -(u * py - v * px) - dia * r;
+  } else {
+    fx = fy = fz = 0.0;
+  }
+  int o = cp->dof;
+  mjtNum *qf = d->qfrc_passive;
+  qf[o] += r00 * fx + r01 * fy + r02 * fz;
+  qf[o + 1] += r10 * fx + r11 * fy + r12 * fz;
+  qf[o + 2] += r20 * fx + r21 * fy + r22 * fz;
+  qf[o + 3] += gx;
+  qf[o + 4] += gy;
+  qf[o + 5] += gz;
+  f_out[0] = fx; f_out[1] = fy; f_out[2] = fz;
+  g_out[0] = gx; g_out[1] = gy; g_out[2] = gz;
+}
+static double am_power_flux(const double *vb, const double *w, const double *ms,
+                            const double *f, const double *g) {
+  double ma = ms[0], mn = ms[1], dma = ms[4], dmn = ms[5], dia = ms[6], dinn = ms[7];
+  double u = vb[0], v = vb[1], ww = vb[2];
+  double p = w[0], q = w[1], r = w[2];
+  double wxv0 = q * ww - r * v, wxv1 = r * u - p * ww, wxv2 = p * v - q * u;
+  return (0.5 * (dmn * (u * u + v * v) + dma * ww * ww + dinn * (p * p + q * q) + dia * r * r)
+          - (mn * u * wxv0 + mn * v * wxv1 + ma * ww * wxv2)
+          + u * f[0] + v * f[1] + ww * f[2] + p * g[0] + q * g[1] + r * g[2]);
+}
+
+/* ---- runner/forces.py ForceModel.__call__ ------------------------------------------------ */
+static void to_world(const double *R, const double *f, double *o) {
+  o[0] = R[0] * f[0] + R[1] * f[1] + R[2] * f[2];
+  o[1] = R[3] * f[0] + R[4] * f[1] + R[5] * f[2];
+  o[2] = R[6] * f[0] + R[7] * f[1] + R[8] * f[2];
+}
+
+void cd_evaluate(cd_ctx *c, const mjModel *m, mjData *d) {
+  double t = d->time;
+  const mjtNum *qv = d->qvel;
+  mjtNum *qf = d->qfrc_passive;
+  int so = c->spv_dof;
+  int first = c->first;
+  double *ws = c->work_step;
+  if (first) {
+    c->snap_time = d->time;
+    if (c->s_qpos) {
+      memcpy(c->s_qpos, d->qpos, sizeof(mjtNum) * m->nq);
+      memcpy(c->s_qvel, d->qvel, sizeof(mjtNum) * m->nv);
+      memcpy(c->s_xpos, d->xpos, sizeof(mjtNum) * 3 * m->nbody);
+      memcpy(c->s_xquat, d->xquat, sizeof(mjtNum) * 4 * m->nbody);
+      memcpy(c->s_xmat, d->xmat, sizeof(mjtNum) * 9 * m->nbody);
+      memcpy(c->s_xipos, d->xipos, sizeof(mjtNum) * 3 * m->nbody);
+      memcpy(c->s_site_xpos, d->site_xpos, sizeof(mjtNum) * 3 * m->nsite);
+      memcpy(c->s_wrap_xpos, d->wrap_xpos, sizeof(mjtNum) * 6 * m->nwrap);
+      memcpy(c->s_wrap_obj, d->wrap_obj, sizeof(int) * 2 * m->nwrap);
+      memcpy(c->s_ten_wrapadr, d->ten_wrapadr, sizeof(int) * m->ntendon);
+      memcpy(c->s_ten_wrapnum, d->ten_wrapnum, sizeof(int) * m->ntendon);
+    }
+    c->stage = 0;
+    for (int k = 0; k < CD_NW; k++) { c->work[k] += ws[k]; ws[k] = 0.0; }
+  }
+  int si = c->stage < c->nweights - 1 ? c->stage : c->nweights - 1;
+  double stage_w = c->weights[si] * m->opt.timestep;
+  c->stage += 1;
+
+  /* SPV */
+  const double *R3 = d->xmat + 9 * c->spv;
+  double z3 = d->xpos[3 * c->spv + 2];
+  const double *v3 = qv + so;
+  double rho3, a3;
+  atm_rho_a(c, z3, &rho3, &a3);
+  double u3 = R3[0] * v3[0] + R3[3] * v3[1] + R3[6] * v3[2];
+  double w3v = R3[1] * v3[0] + R3[4] * v3[1] + R3[7] * v3[2];
+  double w3 = R3[2] * v3[0] + R3[5] * v3[1] + R3[8] * v3[2];
+  double alpha3, ex3, ey3, speed3;
+  angle_of_attack(u3, w3v, w3, &alpha3, &ex3, &ey3, &speed3);
+  double q3 = 0.5 * rho3 * speed3 * speed3;
+  double mach3 = speed3 / a3;
+  const double *w3b = qv + so + 3;
+  double ct3 = 0.0, cn3 = 0.0, xcp = 0.0, fb3[3] = {0.0, 0.0, 0.0}, mb3[3] = {0.0, 0.0, 0.0};
+  if (c->spv_aero) {
+    ct3 = tab2_eval(&c->veh_ct, alpha3, mach3);
+    cn3 = tab2_eval(&c->veh_cn, alpha3, mach3);
+    xcp = tab2_eval(&c->veh_xcp, alpha3, mach3);
+    double qs = q3 * c->veh_area;
+    double fn = cn3 * qs;
+    fb3[0] = -fn * ex3; fb3[1] = -fn * ey3; fb3[2] = -ct3 * qs;
+    double md0 = 0.0, md1 = 0.0, md2 = 0.0;
+    if (c->has_veh_cmq) {
+      double cmqs = tab2_eval(&c->veh_cmq, alpha3, mach3) * c->veh_area;
+      double L = c->veh_length;
+      double k = 0.25 * rho3 * speed3 * cmqs * L * L;
+      md0 = k * w3b[0]; md1 = k * w3b[1];
+    }
+    mb3[0] = md0 - xcp * fb3[1]; mb3[1] = md1 + xcp * fb3[0]; mb3[2] = md2;
+  }
+  double fw3[3];
+  to_world(R3, fb3, fw3);
+  double ax = R3[2], ay = R3[5], az = R3[8];
+  qf[so] += fw3[0]; qf[so + 1] += fw3[1]; qf[so + 2] += fw3[2];
+  qf[so + 3] += mb3[0]; qf[so + 4] += mb3[1]; qf[so + 5] += mb3[2];
+  double p_rot3 = mb3[0] * w3b[0] + mb3[1] * w3b[1] + mb3[2] * w3b[2];
+  double p_drag = -(fw3[0] * v3[0] + fw3[1] * v3[1] + fw3[2] * v3[2] + p_rot3);
+  ws[W_ROT_SPV] += stage_w * p_rot3;
+  if (first) {
+    c->spv_rho = rho3; c->spv_mach = mach3; c->spv_q = q3; c->spv_alpha = alpha3;
+    c->spv_speed = speed3; c->spv_ct = ct3; c->spv_cn = cn3; c->spv_xcp = xcp;
+    for (int k = 0; k < 3; k++) { c->spv_force_world[k] = fw3[k]; c->spv_moment_body[k] = mb3[k]; }
+  }
+
+  for (int i = 0; i < c->nc; i++) {
+    canopy_t *cp = &c->c[i];
+    int body = cp->body, co = cp->dof;
+    const double *R1 = d->xmat + 9 * body;
+    double z1 = d->xpos[3 * body + 2];
+    const double *v1 = qv + co, *w1 = qv + co + 3;
+    double rho1, a1;
+    atm_rho_a(c, z1, &rho1, &a1);
+    double u1 = R1[0] * v1[0] + R1[3] * v1[1] + R1[6] * v1[2];
+    double vv1 = R1[1] * v1[0] + R1[4] * v1[1] + R1[7] * v1[2];
+    double ww1 = R1[2] * v1[0] + R1[5] * v1[1] + R1[8] * v1[2];
+    double zr = cp->zref, alpha1, ex1, ey1, speed1;
+    if (cp->aoa_ref)
+      angle_of_attack(u1 + w1[1] * zr, vv1 - w1[0] * zr, ww1, &alpha1, &ex1, &ey1, &speed1);
+    else
+      angle_of_attack(u1, vv1, ww1, &alpha1, &ex1, &ey1, &speed1);
+    double q1 = 0.5 * rho1 * speed1 * speed1;
+    double cm_speed = sqrt(u1 * u1 + vv1 * vv1 + ww1 * ww1);
+    if (first && cp->fill.present) filling_advance(&cp->fill, t, cm_speed);
+    double wgt = 1.0, wdot = 0.0;
+    if (cp->fill.present) filling_weight(&cp->fill, t, &wgt, &wdot);
+    int sa = cp->a_root, sb = cp->b_root;
+    double cds_b = c->nodes[sb].drag_area, sct, scn, scm, cds, cds_dot;
+    if (wgt < 1.0) {
+      double cds_a = c->nodes[sa].drag_area, ta, na, ma_, tb, nb, mb_;
+      node_cta(c, sa, alpha1, &ta, &na, &ma_);
+      node_cta(c, sb, alpha1, &tb, &nb, &mb_);
+      sct = ta + wgt * (tb - ta);
+      scn = na + wgt * (nb - na);
+      scm = ma_ + wgt * (mb_ - ma_);
+      cds = cds_a + wgt * (cds_b - cds_a);
+      cds_dot = wdot * (cds_b - cds_a);
+    } else {
+      node_cta(c, sb, alpha1, &sct, &scn, &scm);
+      cds = cds_b; cds_dot = 0.0;
+    }
+    double lm = cp->lm, fb1[3] = {0.0, 0.0, 0.0}, mb1[3] = {0.0, 0.0, 0.0};
+    if (c->parachute_aero && c->aero_on[i]) {
+      double fn = scn * q1, mm = scm * q1 * lm;
+      fb1[0] = -fn * ex1; fb1[1] = -fn * ey1; fb1[2] = -sct * q1;
+      double mx = mm * ey1, my = -mm * ex1;
+      if (c->nodes[sb].has_cmq || c->nodes[sa].has_cmq) {
+        double smq = node_dta(c, sb, alpha1);
+        if (wgt < 1.0) {
+          double smq_a = node_dta(c, sa, alpha1);
+          smq = smq_a + wgt * (smq - smq_a);
+        }
+        double k = 0.25 * rho1 * speed1 * smq * lm * lm;
+        mx = mx + k * w1[0]; my = my + k * w1[1];
+      }
+      mb1[0] = mx - zr * fb1[1]; mb1[1] = my + zr * fb1[0]; mb1[2] = 0.0;
+    }
+    double fw1[3];
+    to_world(R1, fb1, fw1);
+
+    double fm = c->mortar[i];
+    if (fm != 0.0) { qf[so] += fm * ax; qf[so + 1] += fm * ay; qf[so + 2] += fm * az; }
+    qf[co] += fw1[0] - fm * ax;
+    qf[co + 1] += fw1[1] - fm * ay;
+    qf[co + 2] += fw1[2] - fm * az;
+    qf[co + 3] += mb1[0];
+    qf[co + 4] += mb1[1];
+    qf[co + 5] += mb1[2];
+
+    double masses[8] = {0}, am_f[3] = {0}, am_m[3] = {0};
+    double vb[3] = {u1, vv1, ww1};
+    int am_on = cp->has_apparent && c->apparent_on[i];
+    if (am_on) {
+      double rho_dot = atm_gradient(c, z1) * v1[2];
+      am_evaluate(cp, rho1, rho_dot, cds, cds_dot, masses);
+      am_inject(cp, m, d, R1, vb, w1, masses, am_f, am_m);
+    }
+
+    int tid = cp->tendon;
+    double length = d->ten_length[tid], rate = d->ten_velocity[tid];
+    riser_t *rs = &cp->riser;
+    if (first) {
+      cp->l0_before = r_unstretched(rs);
+      cp->nevents = 0;
+      if (c->riser_on[i]) r_update(cp, length, rate, t, cp->spring_work);
+      cp->spring_work = 0.0;
+    }
+    double tr[4] = {0.0, 0.0, 0.0, 0.0};
+    if (c->riser_on[i]) {
+      r_tension(rs, length, rate, t, tr);
+      if (tr[0] != 0.0) {
+        int a = m->ten_J_rowadr[tid], n = m->ten_J_rownnz[tid];
+        const int *cols = m->ten_J_colind + a;
+        const mjtNum *jac = d->ten_J + a;
+        for (int k = 0; k < n; k++) qf[cols[k]] = qf[cols[k]] - tr[0] * jac[k];
+      }
+    }
+    double tension = tr[0], elastic = tr[1], damp = tr[2], slide = tr[3];
+
+    double p_rot1 = mb1[0] * w1[0] + mb1[1] * w1[1] + mb1[2] * w1[2];
+    p_drag -= fw1[0] * v1[0] + fw1[1] * v1[1] + fw1[2] * v1[2] + p_rot1;
+    if (i == 0) ws[W_ROT_PAR] += stage_w * p_rot1;
+    ws[W_RISER] += stage_w * tension * rate;
+    ws[W_RISER_DAMPING] += stage_w * damp * (rate - slide);
+    cp->spring_work += stage_w * elastic * (rate - slide);
+    ws[W_RIPSTITCH] += stage_w * tension * slide;
+    if (am_on) ws[W_AM_FLUX] += stage_w * am_power_flux(vb, w1, masses, am_f, am_m);
+    if (first) {
+      cp->rho = rho1; cp->sound = a1; cp->q = q1; cp->alpha = alpha1; cp->speed = speed1;
+      cp->cm_speed = cm_speed; cp->cds = cds; cp->cds_dot = cds_dot; cp->blend = wgt;
+      for (int k = 0; k < 3; k++) {
+        cp->force_world[k] = fw1[k]; cp->moment_body[k] = mb1[k]; cp->vel_body[k] = vb[k];
+        cp->am_force[k] = am_f[k]; cp->am_moment[k] = am_m[k];
+      }
+      for (int k = 0; k < 8; k++) cp->masses[k] = masses[k];
+      cp->ten_length = length; cp->ten_rate = rate; cp->tension = tension;
+      cp->elastic = elastic; cp->damp = damp; cp->mortar = fm;
+      cp->stored = r_stored_energy(rs, length);
+    }
+  }
+  ws[W_DRAG] += stage_w * p_drag;
+  c->first = 0;
+}
+
+/* ---- the installed callback -------------------------------------------------------------- */
+static cd_ctx *installed_ctx = NULL;
+
+void cd_install(cd_ctx *c) { installed_ctx = c; }
+
+void cd_passive(const mjModel *m, mjData *d) {
+  if (installed_ctx) cd_evaluate(installed_ctx, m, d);
+}
+
+/* Fixed-size checks for the ctypes mirror (runner/native.py compares them at load). */
+int cd_sizeof_ctx(void) { return (int)sizeof(cd_ctx); }
+int cd_sizeof_canopy(void) { return (int)sizeof(canopy_t); }
+int cd_sizeof_node(void) { return (int)sizeof(stage_node); }
+int cd_offsetof_spv_rho(void) { return (int)((char *)&((cd_ctx *)0)->spv_rho - (char *)0); }
