@@ -83,6 +83,9 @@ SCHEMA = Section({
                               doc="\"native\": the compiled force callback (runner/native/"
                               "forces.c, docs/native.md); \"python\": the reference "
                               "implementation (runner/forces.py), same results to rounding"),
+        "native_loop": Flag(default=True, doc="with the native force model, step the quiet "
+                            "stretches (no event, log sample or warning due) in compiled code "
+                            "(docs/native.md); false: every step returns to Python"),
     }),
     "switches": Section({
         "gravity": Flag(default=True),

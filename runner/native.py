@@ -404,6 +404,7 @@ class NativeForceModel(ForceModel):
     rebuild = False
     for i, st in enumerate(self.c_state):
       ctx.aero_on[i] = int(bool(st.aero_on))
+      ctx.c[i].riser.step = self.c_riser[i].step  # the ripstitch's integration step
       seen = self._stages_seen[i]
       if seen is None or seen[0] is not st.stage_a or seen[1] is not st.stage_b:
         rebuild = True
@@ -499,6 +500,18 @@ class NativeForceModel(ForceModel):
     self._lib.cd_evaluate(self._ctx_ptr, _model_ptr(m), _data_ptr(d))
     self.check_error()
 
+  def pull(self) -> None:
+    """Writes the C state the callback advances back into the Python objects (risers,
+    fillings, the riser update's values), as `snap` does, without building a snapshot."""
+    ctx = self._ctx
+    for i in range(len(self.c_body)):
+      self._pull_riser_state(i)
+      self._pull_filling(i)
+      cp = ctx.c[i]
+      self.c_l0_before[i] = cp.l0_before
+      self.c_riser_events[i] = self._events(i)
+      self._spring_work[i] = cp.spring_work
+
   def _events(self, i: int) -> list:
     cp = self._ctx.c[i]
     out = []
@@ -519,13 +532,9 @@ class NativeForceModel(ForceModel):
     context and its copies of mjData."""
     ctx, sd = self._ctx, self._sd
     cap = []
+    self.pull()
     for i in range(len(self.c_body)):
-      self._pull_riser_state(i)
-      self._pull_filling(i)
       cp = ctx.c[i]
-      self.c_l0_before[i] = cp.l0_before
-      self.c_riser_events[i] = self._events(i)
-      self._spring_work[i] = cp.spring_work
       body, co = self.c_body[i], self.c_dof[i]
       rs = self.c_riser[i]
       v1 = sd.qvel[co:co + 3].tolist()
@@ -575,3 +584,212 @@ class NativeForceModel(ForceModel):
   def snap_contact(self, snap: dict, sd, c0: dict) -> None:
     snap["contact"] = self.contact.measure(self._m, sd, c0["tension"],
                                            c0["length"] > c0["unstretched"])
+
+
+# --- the compiled step loop ----------------------------------------------------------------------
+class _Loop(ctypes.Structure):
+  _fields_ = [("max_steps", _c_int), ("log_every", _c_int), ("steps", _c_int),
+              ("n_times", _c_int), ("times", _c_double * 32), ("n_levels", _c_int),
+              ("level_kind", _c_int * 8), ("level", _c_double * 8),
+              ("bag_check", _c_int * NC), ("open_check", _c_int * NC), ("track", _c_int * NC),
+              ("last_torn", _c_double * NC),
+              ("attach_check", _c_int), ("rot_track", _c_int), ("contact_tid", _c_int),
+              ("line_stretched", _c_int), ("attach_peak", _c_double), ("axis", _c_double * 3),
+              ("mon_dt", _c_double), ("omega_dt_limit", _c_double),
+              ("canopy_alpha_max", _c_double), ("spv_alpha_max", _c_double),
+              ("mach_lo", _c_double), ("mach_hi", _c_double),
+              ("inertia", (_c_double * 3) * 2),
+              ("chute_alpha_check", _c_int), ("spv_check", _c_int), ("window_check", _c_int),
+              ("spv_body", _c_int), ("window_t0", _c_double), ("window", _c_double),
+              ("omega_dt_max", _c_double), ("rate_max", _c_double * 2), ("erot", _c_double * 2),
+              ("rot_max", _c_double), ("rot_set", _c_int),
+              ("hold_tension", _c_double), ("hold_tension_t", _c_double),
+              ("hold_contact", _c_double), ("hold_contact_t", _c_double),
+              ("peak_set", _c_int * NC), ("peak_tension", _c_double * NC),
+              ("peak_t", _c_double * NC), ("last_tension", _c_double * NC),
+              ("steps_done", _c_int), ("reason", _c_int), ("has_prev", _c_int), ("pad2", _c_int),
+              ("prev_t", _c_double), ("prev_length", _c_double * NC),
+              ("prev_cm_speed", _c_double * NC), ("prev_spv_pos", _c_double * 3),
+              ("prev_spv_speed", _c_double), ("prev_spv_q", _c_double),
+              ("last_work", _c_double * NW)]
+
+
+_LEVELS = {"altitude_below": 0, "speed_below": 1, "dynamic_pressure_below": 2}
+_UNTRACKED = ("stowed", "mortar", "bag", "released")
+#: steps per chunk: the stop signals and the progress callback are checked between chunks
+CHUNK_STEPS = 1000
+
+
+class NativeLoop:
+  """Runs the quiet steps of Simulation.run in C (forces.c cd_run) and books them in the
+  Python objects, so that Python sees only the steps whose boundary work needs it.
+
+  Args:
+    sim: the Simulation (its forces a NativeForceModel). hold: the run's PeakHold, or None
+      when nothing is logged. log_every: steps between logged samples.
+  """
+
+  def __init__(self, sim, hold, log_every: int):
+    self.sim, self.hold, self.log_every = sim, hold, log_every
+    self.fm = sim.forces
+    self.lib = self.fm._lib
+    self.lib.cd_run.argtypes = [ctypes.c_void_p] * 4
+    self.lib.cd_run.restype = _c_int
+    self.lp = _Loop()
+    self._lp_ptr = ctypes.addressof(self.lp)
+    self.m_ptr, self.d_ptr = _model_ptr(sim.m), _data_ptr(sim.d)
+    self.steps_done = 0
+
+  def _setup(self, steps: int) -> bool:
+    """Fills the chunk's conditions from the Python state; False when this step must be taken
+    by Python (a state the loop does not book: a mortar stroke, a snatch window, ...)."""
+    sim, fm, lp = self.sim, self.fm, self.lp
+    seq, mon = sim.sequence, sim.monitor
+    if sim._hulls or seq.done or sim.contacts.active:
+      return False
+    for s0, n, _ in sim._stroke.values():
+      if steps < s0 + n:
+        return False
+    times, levels = [], []
+    for trig in seq.triggers:
+      if trig.done:
+        continue
+      e, k = trig.spec, trig.kind
+      if k == "at":
+        times.append(e.at)
+      elif k == "after":
+        t0 = seq.fired.get(e.after)
+        if t0 is not None:
+          times.append(t0 + e.delay)
+      elif k in ("line_stretch", "full_open"):
+        if trig.check(seq, None, None, 0.0) is not None:
+          return False
+      else:
+        levels.append((_LEVELS[k], getattr(e, k)))
+    if seq.end_time is not None:
+      times.append(seq.end_time)
+    n = len(fm.slots)
+    for c in seq.canopies:
+      i = c.index
+      lp.bag_check[i] = lp.open_check[i] = lp.track[i] = 0
+      if c.phase == "mortar":
+        times.append(c.stroke_end)
+      elif c.phase == "bag":
+        lp.bag_check[i] = 1
+      if c.phase.endswith("_inflation"):
+        if c.stage < c.target or c.state.filling is None or c.fixed:
+          return False
+        lp.open_check[i] = 1
+      if c.phase not in _UNTRACKED:
+        if c.snatch in ("ties", "rising", "falling"):
+          return False
+        lp.track[i] = 1
+        lp.last_torn[i] = c.last_torn
+        pk = c.peaks[f"{c.stages[c.stage].name}_inflation"]
+        lp.peak_set[i] = int(pk.t is not None)
+        lp.peak_tension[i] = pk.tension
+        lp.peak_t[i] = pk.t if pk.t is not None else 0.0
+        lp.last_tension[i] = c.last_tension
+    if len(times) > 32 or len(levels) > 8 or n > NC:
+      return False
+    lp.n_times = len(times)
+    for k, t in enumerate(times):
+      lp.times[k] = t
+    lp.n_levels = len(levels)
+    for k, (kind, level) in enumerate(levels):
+      lp.level_kind[k], lp.level[k] = kind, level
+    lp.attach_check = int(seq.canopies[0].phase != "released")
+    lp.attach_peak = seq.attach_peak[0]
+    lp.rot_track = int(seq.release_axis is not None and seq.canopies[-1].line_stretch_t is not None)
+    if lp.rot_track:
+      for k in range(3):
+        lp.axis[k] = seq.release_axis[k]
+      lp.rot_set = int(seq.rotation_max is not None)
+      lp.rot_max = seq.rotation_max if seq.rotation_max is not None else 0.0
+    lp.contact_tid = fm.contact.tid if fm.contact is not None else -1
+    # the plausibility monitor (runner/plausibility.py Monitor.step)
+    from chutedyn.runner import plausibility as pl
+    stretched = seq.at_line_stretch is not None
+    if stretched and mon._w0 is None:
+      return False
+    lp.line_stretched = int(stretched)
+    lp.mon_dt, lp.omega_dt_limit, lp.omega_dt_max = mon.dt, pl.OMEGA_DT, mon.omega_dt_max
+    for b, name in enumerate(pl._BODIES):
+      lp.rate_max[b], lp.erot[b] = mon.rate_max[name], mon._erot[name]
+      for k in range(3):
+        lp.inertia[b][k] = mon.inertia[name][k]
+    lp.chute_alpha_check = int(bool(mon.chute_aero and sim.canopy.aero_on))
+    lp.canopy_alpha_max = mon.canopy_alpha_max
+    lp.spv_check = int(bool(mon.spv_aero))
+    if mon.spv_aero:
+      lp.spv_alpha_max, lp.mach_lo, lp.mach_hi = mon.spv_alpha_max, mon.mach_lo, mon.mach_hi
+    lp.window_check = int(stretched)
+    lp.window_t0, lp.window = (mon._t0 if stretched else 0.0), pl.WINDOW_S
+    lp.spv_body = fm.spv
+    hold = self.hold
+    if hold is not None:
+      (lp.hold_tension, lp.hold_tension_t) = (hold._max["tension"][0],
+                                             hold._max["tension"][1] or 0.0)
+      (lp.hold_contact, lp.hold_contact_t) = (hold._max["contact_normal"][0],
+                                             hold._max["contact_normal"][1] or 0.0)
+    else:
+      lp.hold_tension = lp.hold_contact = -math.inf
+    lp.log_every = self.log_every
+    lp.steps = steps
+    return True
+
+  def run(self, steps: int, max_steps: int = CHUNK_STEPS) -> bool | None:
+    """Takes up to max_steps steps from step count `steps`. Returns None when Python must take
+    the next step itself, True when the last step taken needs Python's boundary work (fm.snap
+    is its snapshot), False when every step was quiet. `steps_done` counts the steps taken."""
+    self.steps_done = 0
+    if not self._setup(steps):
+      return None
+    fm, lp = self.fm, self.lp
+    fm.c_mortar[:] = 0.0
+    lp.max_steps = max_steps
+    fm.capture = True  # pushes the sequence's changes; the loop arms each step itself
+    self.lib.cd_run(fm._ctx_ptr, self.m_ptr, self.d_ptr, self._lp_ptr)
+    self.steps_done = lp.steps_done
+    self._book()
+    if lp.reason == 1:
+      return True
+    fm.capture = False
+    fm.pull()
+    return False
+
+  def _book(self) -> None:
+    """Writes the quiet steps' running values into the Python objects."""
+    lp, sim = self.lp, self.sim
+    seq, mon = sim.sequence, sim.monitor
+    if not lp.has_prev:
+      return
+    from chutedyn.runner import plausibility as pl
+    mon.omega_dt_max = lp.omega_dt_max
+    for b, name in enumerate(pl._BODIES):
+      mon.rate_max[name], mon._erot[name] = lp.rate_max[b], lp.erot[b]
+    if lp.line_stretched:
+      mon._last_work = {k: lp.last_work[j] for j, k in enumerate(WORK_KEYS)}
+    for c in seq.canopies:
+      i = c.index
+      if lp.track[i]:
+        c.last_tension = lp.last_tension[i]
+        if lp.peak_set[i]:
+          pk = c.peaks[f"{c.stages[c.stage].name}_inflation"]
+          pk.tension, pk.t = lp.peak_tension[i], lp.peak_t[i]
+    if lp.rot_track and lp.rot_set:
+      seq.rotation_max = lp.rot_max
+    hold = self.hold
+    if hold is not None:
+      if lp.hold_tension > hold._max["tension"][0]:
+        hold._max["tension"] = (lp.hold_tension, lp.hold_tension_t)
+      if lp.hold_contact > hold._max["contact_normal"][0]:
+        hold._max["contact_normal"] = (lp.hold_contact, lp.hold_contact_t)
+    # the previous step's start, as much of its snapshot as the sequence reads from `_prev`
+    # (runner/sequence.py advance: line-stretch interpolation; runner/triggers.py: levels)
+    n = len(self.fm.slots)
+    seq._prev = {
+        "t": lp.prev_t,
+        "canopies": [{"length": lp.prev_length[i], "cm_speed": lp.prev_cm_speed[i]}
+                     for i in range(n)],
+        "spv": {"pos": list(lp.prev_spv_pos), "speed": lp.prev_spv_speed, "q": lp.prev_spv_q}}

@@ -463,6 +463,10 @@ class Simulation:
     scene = SceneBuilder(m, self.runs[0].stages[-1].drag_area) if log else None
     hold = PeakHold()
     native_check = getattr(fm, "check_error", None)
+    fast = None
+    if native_check is not None and c.run.native_loop:
+      from chutedyn.runner.native import NativeLoop
+      fast = NativeLoop(self, hold if log else None, log_every)
     start_events = seq.start(None)  # the events due at t = 0 (the first mortar fire)
     if log:
       self._log_events(log, start_events)
@@ -478,18 +482,34 @@ class Simulation:
           while not seq.done:
             if stop.requested:
               raise KeyboardInterrupt(stop.requested)
-            fm.capture = True
-            for i, (s0, n, force) in self._stroke.items():
-              fm.mortar_force[i] = force if s0 <= steps < s0 + n else 0.0
+            # the compiled loop takes the quiet steps (runner/native.py NativeLoop) and hands
+            # back the first step whose boundary work below needs Python
+            handed = fast.run(steps) if fast is not None else None
+            if handed is not None:
+              steps += fast.steps_done
+              self._steps = steps
+              if not handed:
+                if progress is not None:
+                  now = time.perf_counter()
+                  if now - last_progress > 0.5:
+                    progress(d.time, t_end, seq.phase)
+                    last_progress = now
+                continue
+            else:
+              fm.capture = True
+              for i, (s0, n, force) in self._stroke.items():
+                fm.mortar_force[i] = force if s0 <= steps < s0 + n else 0.0
             try:
-              mujoco.mj_step(m, d)
+              if handed is None:
+                mujoco.mj_step(m, d)
               if native_check is not None:
                 native_check()
             except OutsideAtmosphere as err:  # the state left any physical range
               raise Diverged(f"simulation diverged at t = {d.time:.4f} s in phase "
                              f"'{seq.phase}': {err}", d.time, seq.phase, snap) from err
-            steps += 1
-            self._steps = steps
+            if handed is None:
+              steps += 1
+              self._steps = steps
             snap = fm.snap
             if self._hulls:
               self._size_hulls(snap)

@@ -743,3 +743,151 @@ int cd_sizeof_ctx(void) { return (int)sizeof(cd_ctx); }
 int cd_sizeof_canopy(void) { return (int)sizeof(canopy_t); }
 int cd_sizeof_node(void) { return (int)sizeof(stage_node); }
 int cd_offsetof_spv_rho(void) { return (int)((char *)&((cd_ctx *)0)->spv_rho - (char *)0); }
+
+/* ---- the compiled step loop (runner/native.py NativeLoop) -----------------------------------
+ * Runs mj_step with this context installed and returns to Python at the first step whose
+ * step-boundary work needs Python (runner/simulate.py Simulation.run: the sequence, the
+ * plausibility monitor, the peak-hold, contact episodes, logging); a "quiet" step, whose
+ * boundary work is only running maxima and last values, is booked here exactly as the Python
+ * code books it (the same comparisons, strict where Python's are), and the Python objects are
+ * updated from the loop's outputs when it returns. The conditions are the Python code's,
+ * listed in docs/native.md; Python sets which of them apply for the chunk. */
+
+enum { RET_CHUNK = 0, RET_PYTHON = 1 };
+
+typedef struct {
+  /* in: the chunk */
+  int max_steps, log_every, steps, n_times;
+  double times[32];                 /* a step with t_next >= T - 1e-9 needs Python */
+  int n_levels, level_kind[8];      /* 0 altitude, 1 speed, 2 dynamic pressure (SPV) */
+  double level[8];                  /* a step start with x <= level needs Python */
+  int bag_check[CD_NC];             /* phase "bag": taut (riser on, L > L0) needs Python */
+  int open_check[CD_NC];            /* an inflation phase: the filling opened by t_next */
+  int track[CD_NC];                 /* peak tracking of a settled canopy (snatch closed) */
+  double last_torn[CD_NC];          /* a ripstitch tearing further needs Python */
+  int attach_check, rot_track, contact_tid, line_stretched;
+  double attach_peak, axis[3];
+  double mon_dt, omega_dt_limit, canopy_alpha_max, spv_alpha_max, mach_lo, mach_hi;
+  double inertia[2][3];             /* [parachute, spv] principal inertia */
+  int chute_alpha_check, spv_check, window_check, spv_body;
+  double window_t0, window;
+  /* in/out: running values */
+  double omega_dt_max, rate_max[2], erot[2];
+  double rot_max; int rot_set;
+  double hold_tension, hold_tension_t, hold_contact, hold_contact_t;
+  int peak_set[CD_NC];
+  double peak_tension[CD_NC], peak_t[CD_NC], last_tension[CD_NC];
+  /* out */
+  int steps_done, reason, has_prev, pad2;
+  double prev_t, prev_length[CD_NC], prev_cm_speed[CD_NC], prev_spv_pos[3];
+  double prev_spv_speed, prev_spv_q, last_work[CD_NW];
+} cd_loop;
+
+static int diverged(const mjModel *m, const mjData *d) {
+  if (d->warning[mjWARN_BADQPOS].number > 0 || d->warning[mjWARN_BADQVEL].number > 0 ||
+      d->warning[mjWARN_BADQACC].number > 0) return 1;
+  for (int k = 0; k < m->nq; k++) if (!isfinite(d->qpos[k])) return 1;
+  for (int k = 0; k < m->nv; k++) if (!isfinite(d->qvel[k])) return 1;
+  return 0;
+}
+
+/* Does the step just taken (captured at its start, t_next after it) need Python? */
+static int needs_python(const cd_ctx *c, const cd_loop *lp, const mjModel *m, const mjData *d,
+                        int steps) {
+  double t_next = d->time;
+  if (c->error || diverged(m, d)) return 1;
+  if ((steps - 1) % lp->log_every == 0) return 1;
+  for (int k = 0; k < lp->n_times; k++) if (t_next >= lp->times[k] - 1e-9) return 1;
+  const double *pos = c->s_xpos + 3 * lp->spv_body;
+  if (pos[2] <= 0.0) return 1;
+  for (int k = 0; k < lp->n_levels; k++) {
+    double x = lp->level_kind[k] == 0 ? pos[2] : lp->level_kind[k] == 1 ? c->spv_speed : c->spv_q;
+    if (x <= lp->level[k]) return 1;
+  }
+  for (int i = 0; i < c->nc; i++) {
+    const canopy_t *cp = &c->c[i];
+    if (cp->nevents > 0) return 1;
+    if (lp->bag_check[i] && c->riser_on[i] && cp->ten_length > cp->l0_before) return 1;
+    if (lp->open_check[i] && cp->fill.has_open && t_next >= cp->fill.open_time - 1e-12) return 1;
+    if (lp->track[i] && cp->riser.torn > lp->last_torn[i]) return 1;
+  }
+  if (lp->attach_check && c->c[0].tension > lp->attach_peak) return 1;
+  if (lp->contact_tid >= 0 && c->s_ten_wrapnum[lp->contact_tid] > 2) return 1;
+  /* plausibility monitor: a warning, or a work window to close */
+  for (int b = 0; b < 2; b++) {
+    int dof = b == 0 ? c->c[0].dof : c->spv_dof;
+    const double *w = c->s_qvel + dof + 3;
+    double rate = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    if (rate * lp->mon_dt > lp->omega_dt_max && rate * lp->mon_dt > lp->omega_dt_limit) return 1;
+  }
+  if (lp->chute_alpha_check && c->c[0].alpha > lp->canopy_alpha_max + 1e-9) return 1;
+  if (lp->spv_check) {
+    if (c->spv_alpha > lp->spv_alpha_max + 1e-9) return 1;
+    if (!(lp->mach_lo - 1e-9 <= c->spv_mach && c->spv_mach <= lp->mach_hi + 1e-9)) return 1;
+  }
+  if (lp->window_check && c->snap_time - lp->window_t0 >= lp->window - 1e-9) return 1;
+  return 0;
+}
+
+/* The boundary work of a quiet step, as runner/plausibility.py Monitor.step,
+ * runner/sequence.py _track_peaks/_track_rotation and runner/peakhold.py book it. */
+static void book_quiet(const cd_ctx *c, cd_loop *lp) {
+  double t = c->snap_time;
+  for (int b = 0; b < 2; b++) {
+    int dof = b == 0 ? c->c[0].dof : c->spv_dof;
+    const double *w = c->s_qvel + dof + 3;
+    double rate = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    if (rate * lp->mon_dt > lp->omega_dt_max) lp->omega_dt_max = rate * lp->mon_dt;
+    if (lp->line_stretched) {
+      if (rate > lp->rate_max[b]) lp->rate_max[b] = rate;
+      const double *in = lp->inertia[b];
+      double e = 0.5 * (in[0] * w[0] * w[0] + in[1] * w[1] * w[1] + in[2] * w[2] * w[2]);
+      if (e > lp->erot[b]) lp->erot[b] = e;
+    }
+  }
+  for (int i = 0; i < c->nc; i++) {
+    if (!lp->track[i]) continue;
+    double tension = c->c[i].tension;
+    lp->last_tension[i] = tension;
+    if (!lp->peak_set[i] || tension > lp->peak_tension[i]) {
+      lp->peak_set[i] = 1; lp->peak_tension[i] = tension; lp->peak_t[i] = t;
+    }
+  }
+  if (lp->rot_track) {
+    const double *R = c->s_xmat + 9 * lp->spv_body;
+    const double *a = lp->axis;
+    double cosang = pmax(-1.0, pmin(1.0, a[0] * R[2] + a[1] * R[5] + a[2] * R[8]));
+    double ang = acos(cosang);
+    if (!lp->rot_set || ang > lp->rot_max) { lp->rot_set = 1; lp->rot_max = ang; }
+  }
+  /* the peak-hold starts at -inf (runner/peakhold.py); unwrapped, the normal force is 0 */
+  double tn = c->c[0].tension;
+  if (tn > lp->hold_tension) { lp->hold_tension = tn; lp->hold_tension_t = t; }
+  if (0.0 > lp->hold_contact) { lp->hold_contact = 0.0; lp->hold_contact_t = t; }
+  lp->has_prev = 1;
+  lp->prev_t = t;
+  for (int i = 0; i < c->nc; i++) {
+    lp->prev_length[i] = c->c[i].ten_length; lp->prev_cm_speed[i] = c->c[i].cm_speed;
+  }
+  for (int k = 0; k < 3; k++) lp->prev_spv_pos[k] = c->s_xpos[3 * lp->spv_body + k];
+  lp->prev_spv_speed = c->spv_speed;
+  lp->prev_spv_q = c->spv_q;
+  for (int k = 0; k < CD_NW; k++) lp->last_work[k] = c->work[k];
+}
+
+int cd_run(cd_ctx *c, const mjModel *m, mjData *d, cd_loop *lp) {
+  int steps = lp->steps;
+  lp->steps_done = 0;
+  lp->has_prev = 0;
+  for (int n = 0; n < lp->max_steps; n++) {
+    c->first = 1;
+    mj_step(m, d);
+    steps++;
+    lp->steps_done++;
+    if (needs_python(c, lp, m, d, steps)) { lp->reason = RET_PYTHON; return RET_PYTHON; }
+    book_quiet(c, lp);
+  }
+  lp->reason = RET_CHUNK;
+  return RET_CHUNK;
+}
+int cd_sizeof_loop(void) { return (int)sizeof(cd_loop); }
