@@ -1,11 +1,16 @@
 """Benchmark: the nominal Queen Match case, and its cost per step against a bare mj_step.
 
-Run: python benchmarks/bench_nominal.py [--repeat N]
+Run: python benchmarks/bench_nominal.py [--repeat N] [--models native,python]
 
-Prints, as the median over N repeats:
+Prints, for each force model (run.force_model), as the median over N repeats (default 5), in
+one process so that every figure is on the same machine state:
   - wall time of the whole nominal case (16.5 s of sim), with and without the MCAP log;
-  - cost per step of the full run, of the force callback's share, and of a bare mj_step of the
-    same model (same integrator, no callback, same number of steps), and their ratio.
+  - its cost per step, and its ratio to a bare mj_step of the same model (same integrator, no
+    callback, the same number of steps, a Python loop over mujoco.mj_step);
+and, for the native model, the breakdown of a logged run: the compiled steps (callback and
+loop), the steps handed back to Python (snapshot and boundary work) and the logging.
+Wall times are Simulation.run's own (the model is compiled before; the native library is
+built before the first repeat, see docs/native.md for the build's cost).
 """
 
 from __future__ import annotations
@@ -44,28 +49,80 @@ def full_run(case, log: bool) -> tuple[float, int]:
   return s["wall_s"], s["steps"]
 
 
+def breakdown(case) -> dict:
+  """Seconds of a logged native run spent in the compiled loop, in building the snapshots of
+  the steps handed to Python, and in writing the log (wrapping those functions: the wrappers'
+  own cost, about 1 us a call, falls in the remainder)."""
+  from chutedyn.runner import native
+  acc = {"compiled loop": 0.0, "snapshots": 0.0, "logging": 0.0}
+  patches = [(native.NativeLoop, "run", "compiled loop"),
+             (native.NativeForceModel, "_build_snap", "snapshots"),
+             (Simulation, "_log_state", "logging")]
+  saved = []
+  for cls, name, key in patches:
+    f = getattr(cls, name)
+    saved.append((cls, name, f))
+
+    def timed(*a, _f=f, _k=key, **k):
+      t = time.perf_counter()
+      try:
+        return _f(*a, **k)
+      finally:
+        acc[_k] += time.perf_counter() - t
+    setattr(cls, name, timed)
+  try:
+    sim = Simulation(case)
+    with tempfile.TemporaryDirectory() as tmp:
+      s = sim.run(tmp)
+  finally:
+    for cls, name, f in saved:
+      setattr(cls, name, f)
+  acc["rest (boundary work, Python steps)"] = s["wall_s"] - sum(acc.values())
+  acc["whole run"] = s["wall_s"]
+  return acc
+
+
 def main() -> None:
   ap = argparse.ArgumentParser()
-  ap.add_argument("--repeat", type=int, default=3)
+  ap.add_argument("--repeat", type=int, default=5)
+  ap.add_argument("--models", default="native,python")
   args = ap.parse_args()
-  case = load_case(NOMINAL)
-  runs_log = [full_run(case, True) for _ in range(args.repeat)]
-  runs_nolog = [full_run(case, False) for _ in range(args.repeat)]
-  steps = runs_log[0][1]
-  bare = [bare_steps(case, steps) for _ in range(args.repeat)]
-  w_log = statistics.median(r[0] for r in runs_log)
-  w_nolog = statistics.median(r[0] for r in runs_nolog)
-  w_bare = statistics.median(bare)
-  sim_t = steps * case.run.timestep
-  print(f"nominal case: {steps} steps = {sim_t:.1f} s of sim, dt = {case.run.timestep * 1e3:g} ms, "
-        f"{case.run.integrator}")
-  print(f"  whole run with MCAP log   {w_log:7.3f} s wall   ({sim_t / w_log:5.2f} x real time)")
-  print(f"  whole run, no log         {w_nolog:7.3f} s wall   ({sim_t / w_nolog:5.2f} x real time)")
-  print(f"  bare mj_step, same model  {w_bare:7.3f} s wall")
-  print(f"per step: full {w_log / steps * 1e6:7.1f} us, no log {w_nolog / steps * 1e6:7.1f} us, "
-        f"bare {w_bare / steps * 1e6:6.1f} us")
-  print(f"ratio to bare mj_step: {w_log / w_bare:.1f} x with log, {w_nolog / w_bare:.1f} x without")
-  print(f"logging share: {(w_log - w_nolog) / w_log * 100:.0f} % of the run")
+  models = args.models.split(",")
+  base = load_case(NOMINAL)
+  steps = None
+  results = {}
+  bare_all = []
+  for fm in models:
+    case = load_case(NOMINAL, {"run.force_model": fm})
+    full_run(case, False)  # warm-up: the native build, caches
+    runs_log = [full_run(case, True) for _ in range(args.repeat)]
+    runs_nolog = [full_run(case, False) for _ in range(args.repeat)]
+    steps = runs_log[0][1]
+    bare = [bare_steps(base, steps) for _ in range(args.repeat)]  # interleaved with the runs
+    bare_all += bare
+    results[fm] = (statistics.median(r[0] for r in runs_log),
+                   statistics.median(r[0] for r in runs_nolog), statistics.median(bare))
+  sim_t = steps * base.run.timestep
+  print(f"nominal case: {steps} steps = {sim_t:.1f} s of sim, dt = {base.run.timestep * 1e3:g} ms, "
+        f"{base.run.integrator}; medians of {args.repeat}")
+  w_bare_all = statistics.median(bare_all)
+  print(f"  bare mj_step, same model: {w_bare_all:.3f} s wall, "
+        f"{w_bare_all / steps * 1e6:.1f} us/step")
+  for fm, (w_log, w_nolog, w_bare) in results.items():
+    print(f"force model {fm!r}:")
+    print(f"  whole run with MCAP log  {w_log:7.3f} s wall   {w_log / steps * 1e6:6.1f} us/step   "
+          f"ratio to bare mj_step {w_log / w_bare:5.2f} x")
+    print(f"  whole run, no log        {w_nolog:7.3f} s wall   "
+          f"{w_nolog / steps * 1e6:6.1f} us/step   ratio to bare mj_step {w_nolog / w_bare:5.2f} x")
+    print(f"  (bare mj_step measured beside it: {w_bare / steps * 1e6:.1f} us/step)")
+  if "native" in results:
+    acc = breakdown(load_case(NOMINAL, {"run.force_model": "native"}))
+    print("native, one logged run, where the time goes:")
+    for k, v in acc.items():
+      print(f"  {k:38s} {v:6.3f} s   {v / steps * 1e6:6.1f} us/step")
+  if "native" in results and "python" in results:
+    print(f"speed-up native over python: {results['python'][0] / results['native'][0]:.1f} x "
+          f"with log, {results['python'][1] / results['native'][1]:.1f} x without")
 
 
 if __name__ == "__main__":

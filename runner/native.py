@@ -463,8 +463,7 @@ class NativeForceModel(ForceModel):
 
   @property
   def work(self) -> dict:
-    w = self._ctx.work
-    return {k: w[j] for j, k in enumerate(WORK_KEYS)}
+    return dict(zip(WORK_KEYS, self._ctx.work))
 
   @work.setter
   def work(self, value: dict) -> None:
@@ -509,7 +508,7 @@ class NativeForceModel(ForceModel):
       self._pull_filling(i)
       cp = ctx.c[i]
       self.c_l0_before[i] = cp.l0_before
-      self.c_riser_events[i] = self._events(i)
+      self.c_riser_events[i] = self._events(i) if cp.nevents else []
       self._spring_work[i] = cp.spring_work
 
   def _events(self, i: int) -> list:
@@ -527,58 +526,74 @@ class NativeForceModel(ForceModel):
         out.append({"name": name, "t_s": e.t, "torn_m": e.torn})
     return out
 
+  def _views(self) -> None:
+    """numpy views of the captured values: per canopy the doubles from `rho` to `stored`
+    (_Canopy's layout), and the SPV's from `spv_rho` to `snap_time`."""
+    ctx = self._ctx
+    self._cv = []
+    for i in range(len(self.c_body)):
+      cp = ctx.c[i]
+      a = ctypes.addressof(cp) + _Canopy.rho.offset
+      n = (_Canopy.stored.offset - _Canopy.rho.offset) // 8 + 1
+      self._cv.append(np.ctypeslib.as_array((_c_double * n).from_address(a)))
+    a = ctypes.addressof(ctx) + _Ctx.spv_rho.offset
+    n = (_Ctx.snap_time.offset - _Ctx.spv_rho.offset) // 8 + 1
+    self._sv = np.ctypeslib.as_array((_c_double * n).from_address(a))
+
   def _build_snap(self) -> dict:
     """The snapshot of the step-start call (ForceModel's `snap`, key for key), from the C
     context and its copies of mjData."""
+    if not hasattr(self, "_cv"):
+      self._views()
     ctx, sd = self._ctx, self._sd
     cap = []
     self.pull()
+    qv = sd.qvel.tolist()
     for i in range(len(self.c_body)):
-      cp = ctx.c[i]
+      (rho, sound, q, alpha, speed, cm_speed, cds, cds_dot, blend, fw0, fw1, fw2, mb0, mb1, mb2,
+       ma0, ma1, ma2, ma3, ma4, ma5, ma6, ma7, vb0, vb1, vb2, af0, af1, af2, am0, am1, am2,
+       length, rate, tension, elastic, damp, mortar, stored) = self._cv[i].tolist()
       body, co = self.c_body[i], self.c_dof[i]
       rs = self.c_riser[i]
-      v1 = sd.qvel[co:co + 3].tolist()
-      w1 = sd.qvel[co + 3:co + 6].tolist()
-      riser_on = bool(ctx.riser_on[i])
       cap.append({
-          "name": self.slots[i].name, "rho": cp.rho, "mach": cp.speed / cp.sound, "q": cp.q,
-          "alpha": cp.alpha, "speed": cp.speed, "cm_speed": cp.cm_speed,
-          "cds": cp.cds, "cds_dot": cp.cds_dot, "blend": cp.blend,
-          "force_world": tuple(cp.force_world), "moment_body": tuple(cp.moment_body),
-          "apparent_mass": tuple(cp.masses), "vel_body": tuple(cp.vel_body),
-          "apparent_force_body": tuple(cp.am_force), "apparent_moment_body": tuple(cp.am_moment),
-          "pos": sd.xpos[body].tolist(), "quat": sd.xquat[body].tolist(), "vel": v1,
-          "omega": w1, "R": sd.xmat[body].tolist(),
-          "length": cp.ten_length, "rate": cp.ten_rate, "tension": cp.tension,
-          "elastic": cp.elastic, "damping": cp.damp, "mortar_force": cp.mortar,
+          "name": self.slots[i].name, "rho": rho, "mach": speed / sound, "q": q,
+          "alpha": alpha, "speed": speed, "cm_speed": cm_speed,
+          "cds": cds, "cds_dot": cds_dot, "blend": blend,
+          "force_world": (fw0, fw1, fw2), "moment_body": (mb0, mb1, mb2),
+          "apparent_mass": (ma0, ma1, ma2, ma3, ma4, ma5, ma6, ma7),
+          "vel_body": (vb0, vb1, vb2),
+          "apparent_force_body": (af0, af1, af2), "apparent_moment_body": (am0, am1, am2),
+          "pos": sd.xpos[body].tolist(), "quat": sd.xquat[body].tolist(),
+          "vel": qv[co:co + 3], "omega": qv[co + 3:co + 6], "R": sd.xmat[body].tolist(),
+          "length": length, "rate": rate, "tension": tension,
+          "elastic": elastic, "damping": damp, "mortar_force": mortar,
           "unstretched": rs.unstretched, "torn": rs.torn,
-          "unstretched_before_update": cp.l0_before, "ties_broken": rs.broken,
-          "riser_stored": cp.stored, "tie_energy": rs.tie_energy, "rip_energy": rs.rip_energy,
-          "riser_events": self.c_riser_events[i], "riser_on": riser_on})
+          "unstretched_before_update": self.c_l0_before[i], "ties_broken": rs.broken,
+          "riser_stored": stored, "tie_energy": rs.tie_energy, "rip_energy": rs.rip_energy,
+          "riser_events": self.c_riser_events[i], "riser_on": bool(ctx.riser_on[i])})
     c0 = cap[0]
     R3 = sd.xmat[self.spv].tolist()
     so = self.spv_dof
+    (s_rho, s_mach, s_q, s_alpha, s_speed, s_ct, s_cn, s_xcp, f0, f1, f2, m0, m1, m2,
+     t_snap) = self._sv.tolist()
     snap = self._capture(sd, R3, c0["R"])
     snap.update({
-        "t": ctx.snap_time, "length": c0["length"], "rate": c0["rate"],
+        "t": t_snap, "length": c0["length"], "rate": c0["rate"],
         "tension": c0["tension"], "elastic": c0["elastic"], "damping": c0["damping"],
         "mortar_force": c0["mortar_force"], "unstretched": c0["unstretched"],
         "torn": c0["torn"], "unstretched_before_update": c0["unstretched_before_update"],
         "ties_broken": c0["ties_broken"], "riser_stored": c0["riser_stored"],
         "tie_energy": c0["tie_energy"], "rip_energy": c0["rip_energy"],
         "work": self.work, "riser_events": c0["riser_events"],
-        "spv": {"rho": ctx.spv_rho, "mach": ctx.spv_mach, "q": ctx.spv_q,
-                "alpha": ctx.spv_alpha, "speed": ctx.spv_speed, "C_T": ctx.spv_ct,
-                "C_N": ctx.spv_cn, "x_cp": ctx.spv_xcp,
-                "force_world": tuple(ctx.spv_force_world),
-                "moment_body": tuple(ctx.spv_moment_body), "R": R3},
+        "spv": {"rho": s_rho, "mach": s_mach, "q": s_q, "alpha": s_alpha, "speed": s_speed,
+                "C_T": s_ct, "C_N": s_cn, "x_cp": s_xcp, "force_world": (f0, f1, f2),
+                "moment_body": (m0, m1, m2), "R": R3},
         "parachute": c0, "canopies": cap,
         "bodies": self._bodies(sd),
     })
     if self.contact is not None:
       self.snap_contact(snap, sd, c0)
-    snap["spv"].update(self._body_state(sd, self.spv, sd.qvel[so:so + 3].tolist(),
-                                        sd.qvel[so + 3:so + 6].tolist()))
+    snap["spv"].update(self._body_state(sd, self.spv, qv[so:so + 3], qv[so + 3:so + 6]))
     return snap
 
   def snap_contact(self, snap: dict, sd, c0: dict) -> None:
