@@ -50,25 +50,38 @@ def full_run(case, log: bool) -> tuple[float, int]:
 
 
 def breakdown(case) -> dict:
-  """Seconds of a logged native run spent in the compiled loop, in building the snapshots of
-  the steps handed to Python, and in writing the log (wrapping those functions: the wrappers'
-  own cost, about 1 us a call, falls in the remainder)."""
-  from chutedyn.runner import native
-  acc = {"compiled loop": 0.0, "snapshots": 0.0, "logging": 0.0}
+  """Seconds of one logged native run, by where they go (exclusive times: a function's own,
+  less the timed functions it calls): the compiled loop (NativeLoop.run: mj_step with the C
+  callback, and the loop's Python setup), the snapshots of the steps handed to Python and of
+  the logged samples, the log (McapLog.write: serialising and the MCAP writer), the /scene
+  message (SceneBuilder.update), the rest of Simulation._log_state, and the remainder (the
+  Python boundary work of the handed-back steps). The timers' own cost, about 1 us a call,
+  falls in the parts."""
+  from chutedyn.runner import mcaplog, native, scene
+  acc: dict = {}
+  stack: list = []
   patches = [(native.NativeLoop, "run", "compiled loop"),
              (native.NativeForceModel, "_build_snap", "snapshots"),
-             (Simulation, "_log_state", "logging")]
+             (Simulation, "_log_state", "log: building the messages"),
+             (scene.SceneBuilder, "update", "log: /scene message"),
+             (mcaplog.McapLog, "write", "log: serialising, MCAP writer")]
   saved = []
   for cls, name, key in patches:
     f = getattr(cls, name)
     saved.append((cls, name, f))
+    acc[key] = 0.0
 
     def timed(*a, _f=f, _k=key, **k):
+      stack.append(0.0)
       t = time.perf_counter()
       try:
         return _f(*a, **k)
       finally:
-        acc[_k] += time.perf_counter() - t
+        dt = time.perf_counter() - t
+        child = stack.pop()
+        acc[_k] += dt - child
+        if stack:
+          stack[-1] += dt
     setattr(cls, name, timed)
   try:
     sim = Simulation(case)
@@ -77,8 +90,8 @@ def breakdown(case) -> dict:
   finally:
     for cls, name, f in saved:
       setattr(cls, name, f)
-  acc["rest (boundary work, Python steps)"] = s["wall_s"] - sum(acc.values())
-  acc["whole run"] = s["wall_s"]
+  acc["rest (Python boundary work of handed-back steps)"] = s["wall_s"] - sum(acc.values())
+  acc["whole run (timed)"] = s["wall_s"]
   return acc
 
 
@@ -119,7 +132,7 @@ def main() -> None:
     acc = breakdown(load_case(NOMINAL, {"run.force_model": "native"}))
     print("native, one logged run, where the time goes:")
     for k, v in acc.items():
-      print(f"  {k:38s} {v:6.3f} s   {v / steps * 1e6:6.1f} us/step")
+      print(f"  {k:50s} {v:6.3f} s   {v / steps * 1e6:6.1f} us/step")
   if "native" in results and "python" in results:
     print(f"speed-up native over python: {results['python'][0] / results['native'][0]:.1f} x "
           f"with log, {results['python'][1] / results['native'][1]:.1f} x without")

@@ -279,14 +279,20 @@ class NativeForceModel(ForceModel):
     ctx.atm_zmin, ctx.atm_step, ctx.atm_n = atm.z_min, atm.step, atm.n
     ctx.atm_rho = _ptr(self._arr(atm._rho))
     ctx.atm_a = _ptr(self._arr(atm._a))
-    # the snapshot's copies of mjData (forces.c cd_evaluate)
-    self._sd = types.SimpleNamespace(
-        qpos=np.zeros(m.nq), qvel=np.zeros(m.nv), xpos=np.zeros((m.nbody, 3)),
-        xquat=np.zeros((m.nbody, 4)), xmat=np.zeros((m.nbody, 9)), xipos=np.zeros((m.nbody, 3)),
-        site_xpos=np.zeros((max(m.nsite, 1), 3)), wrap_xpos=np.zeros((max(m.nwrap, 1), 6)),
-        wrap_obj=np.zeros((max(m.nwrap, 1), 2), dtype=np.int32),
-        ten_wrapadr=np.zeros(max(m.ntendon, 1), dtype=np.int32),
-        ten_wrapnum=np.zeros(max(m.ntendon, 1), dtype=np.int32))
+    # the snapshot's copies of mjData (forces.c cd_evaluate): one block, doubles first (a logged
+    # sample of the compiled loop copies it whole), carved into arrays
+    self._sd_layout = [("qpos", (m.nq,), np.float64), ("qvel", (m.nv,), np.float64),
+                       ("xpos", (m.nbody, 3), np.float64), ("xquat", (m.nbody, 4), np.float64),
+                       ("xmat", (m.nbody, 9), np.float64), ("xipos", (m.nbody, 3), np.float64),
+                       ("site_xpos", (max(m.nsite, 1), 3), np.float64),
+                       ("wrap_xpos", (max(m.nwrap, 1), 6), np.float64),
+                       ("wrap_obj", (max(m.nwrap, 1), 2), np.int32),
+                       ("ten_wrapadr", (max(m.ntendon, 1),), np.int32),
+                       ("ten_wrapnum", (max(m.ntendon, 1),), np.int32)]
+    self.sd_bytes = sum(int(np.prod(shape)) * np.dtype(t).itemsize
+                        for _, shape, t in self._sd_layout)
+    self._sd_block = np.zeros(self.sd_bytes, dtype=np.uint8)
+    self._sd = self._carve(self._sd_block)
     for k, v in vars(self._sd).items():
       setattr(ctx, f"s_{k}", _ptr(v))
     for i, s in enumerate(self.slots):
@@ -324,6 +330,15 @@ class NativeForceModel(ForceModel):
     self._lib.cd_install(None)
 
   # --- building the context ------------------------------------------------------------------
+  def _carve(self, block: np.ndarray) -> types.SimpleNamespace:
+    """The mjData copies as arrays over a byte block laid out as `_sd_layout`."""
+    out, o = {}, 0
+    for name, shape, t in self._sd_layout:
+      n = int(np.prod(shape)) * np.dtype(t).itemsize
+      out[name] = block[o:o + n].view(t).reshape(shape)
+      o += n
+    return types.SimpleNamespace(**out)
+
   def _arr(self, values, dtype=float) -> np.ndarray:
     a = np.ascontiguousarray(np.asarray(values, dtype=dtype))
     self._keep.append(a)
@@ -365,8 +380,8 @@ class NativeForceModel(ForceModel):
     cr.viscous_tear = int(r.viscous_tear)
     self._ctx.c[i].spring_work = self._spring_work[i]
 
-  def _pull_riser_state(self, i: int) -> None:
-    r, cr = self.c_riser[i], self._ctx.c[i].riser
+  def _pull_riser_state(self, i: int, ctx) -> None:
+    r, cr = self.c_riser[i], ctx.c[i].riser
     r.broken, r.torn, r.slide_rate, r.t_state = cr.broken, cr.torn, cr.slide_rate, cr.t_state
     r.tie_energy, r.rip_energy = cr.tie_energy, cr.rip_energy
     r._stowed, r._rip_started, r._held = cr.stowed, bool(cr.rip_started), cr.held
@@ -435,11 +450,11 @@ class NativeForceModel(ForceModel):
     cf.has_open = int(f.open_time is not None)
     cf.open_time = f.open_time if f.open_time is not None else 0.0
 
-  def _pull_filling(self, i: int) -> None:
+  def _pull_filling(self, i: int, ctx) -> None:
     f = self._fill_seen[i]
     if f is None or f.distance is None:
       return  # "time" progress: advance() changes nothing
-    cf = self._ctx.c[i].fill
+    cf = ctx.c[i].fill
     f._s, f._t, f._v = cf.s, cf.t, cf.v
     if cf.has_open:
       f.open_time = cf.open_time
@@ -499,20 +514,21 @@ class NativeForceModel(ForceModel):
     self._lib.cd_evaluate(self._ctx_ptr, _model_ptr(m), _data_ptr(d))
     self.check_error()
 
-  def pull(self) -> None:
+  def pull(self, ctx=None) -> None:
     """Writes the C state the callback advances back into the Python objects (risers,
-    fillings, the riser update's values), as `snap` does, without building a snapshot."""
-    ctx = self._ctx
+    fillings, the riser update's values), as `snap` does, without building a snapshot.
+    `ctx`: a context to read (a logged sample's copy), else the live one."""
+    ctx = self._ctx if ctx is None else ctx
     for i in range(len(self.c_body)):
-      self._pull_riser_state(i)
-      self._pull_filling(i)
+      self._pull_riser_state(i, ctx)
+      self._pull_filling(i, ctx)
       cp = ctx.c[i]
       self.c_l0_before[i] = cp.l0_before
-      self.c_riser_events[i] = self._events(i) if cp.nevents else []
+      self.c_riser_events[i] = self._events(i, ctx) if cp.nevents else []
       self._spring_work[i] = cp.spring_work
 
-  def _events(self, i: int) -> list:
-    cp = self._ctx.c[i]
+  def _events(self, i: int, ctx) -> list:
+    cp = ctx.c[i]
     out = []
     for k in range(cp.nevents):
       e = cp.events[k]
@@ -526,33 +542,35 @@ class NativeForceModel(ForceModel):
         out.append({"name": name, "t_s": e.t, "torn_m": e.torn})
     return out
 
-  def _views(self) -> None:
-    """numpy views of the captured values: per canopy the doubles from `rho` to `stored`
-    (_Canopy's layout), and the SPV's from `spv_rho` to `snap_time`."""
-    ctx = self._ctx
-    self._cv = []
+  def _views(self, ctx) -> tuple[list, np.ndarray]:
+    """numpy views of the captured values of a context: per canopy the doubles from `rho` to
+    `stored` (_Canopy's layout), and the SPV's from `spv_rho` to `snap_time`."""
+    cv = []
     for i in range(len(self.c_body)):
       cp = ctx.c[i]
       a = ctypes.addressof(cp) + _Canopy.rho.offset
       n = (_Canopy.stored.offset - _Canopy.rho.offset) // 8 + 1
-      self._cv.append(np.ctypeslib.as_array((_c_double * n).from_address(a)))
+      cv.append(np.ctypeslib.as_array((_c_double * n).from_address(a)))
     a = ctypes.addressof(ctx) + _Ctx.spv_rho.offset
     n = (_Ctx.snap_time.offset - _Ctx.spv_rho.offset) // 8 + 1
-    self._sv = np.ctypeslib.as_array((_c_double * n).from_address(a))
+    return cv, np.ctypeslib.as_array((_c_double * n).from_address(a))
 
-  def _build_snap(self) -> dict:
+  def _build_snap(self, src=None) -> dict:
     """The snapshot of the step-start call (ForceModel's `snap`, key for key), from the C
-    context and its copies of mjData."""
-    if not hasattr(self, "_cv"):
-      self._views()
-    ctx, sd = self._ctx, self._sd
+    context and its copies of mjData; `src` (ctx, sd, views): a logged sample's copies
+    (NativeLoop), else the live ones."""
+    if src is None:
+      if not hasattr(self, "_live"):
+        self._live = (self._ctx, self._sd, self._views(self._ctx))
+      src = self._live
+    ctx, sd, (cvs, sv) = src
     cap = []
-    self.pull()
+    self.pull(ctx)
     qv = sd.qvel.tolist()
     for i in range(len(self.c_body)):
       (rho, sound, q, alpha, speed, cm_speed, cds, cds_dot, blend, fw0, fw1, fw2, mb0, mb1, mb2,
        ma0, ma1, ma2, ma3, ma4, ma5, ma6, ma7, vb0, vb1, vb2, af0, af1, af2, am0, am1, am2,
-       length, rate, tension, elastic, damp, mortar, stored) = self._cv[i].tolist()
+       length, rate, tension, elastic, damp, mortar, stored) = cvs[i].tolist()
       body, co = self.c_body[i], self.c_dof[i]
       rs = self.c_riser[i]
       cap.append({
@@ -575,7 +593,7 @@ class NativeForceModel(ForceModel):
     R3 = sd.xmat[self.spv].tolist()
     so = self.spv_dof
     (s_rho, s_mach, s_q, s_alpha, s_speed, s_ct, s_cn, s_xcp, f0, f1, f2, m0, m1, m2,
-     t_snap) = self._sv.tolist()
+     t_snap) = sv.tolist()
     snap = self._capture(sd, R3, c0["R"])
     snap.update({
         "t": t_snap, "length": c0["length"], "rate": c0["rate"],
@@ -584,7 +602,7 @@ class NativeForceModel(ForceModel):
         "torn": c0["torn"], "unstretched_before_update": c0["unstretched_before_update"],
         "ties_broken": c0["ties_broken"], "riser_stored": c0["riser_stored"],
         "tie_energy": c0["tie_energy"], "rip_energy": c0["rip_energy"],
-        "work": self.work, "riser_events": c0["riser_events"],
+        "work": dict(zip(WORK_KEYS, ctx.work)), "riser_events": c0["riser_events"],
         "spv": {"rho": s_rho, "mach": s_mach, "q": s_q, "alpha": s_alpha, "speed": s_speed,
                 "C_T": s_ct, "C_N": s_cn, "x_cp": s_xcp, "force_world": (f0, f1, f2),
                 "moment_body": (m0, m1, m2), "R": R3},
@@ -626,7 +644,9 @@ class _Loop(ctypes.Structure):
               ("prev_t", _c_double), ("prev_length", _c_double * NC),
               ("prev_cm_speed", _c_double * NC), ("prev_spv_pos", _c_double * 3),
               ("prev_spv_speed", _c_double), ("prev_spv_q", _c_double),
-              ("last_work", _c_double * NW)]
+              ("last_work", _c_double * NW),
+              ("samples", _p), ("sample_cap", _c_int), ("n_samples", _c_int),
+              ("sd_bytes", _c_int), ("pad3", _c_int)]
 
 
 _LEVELS = {"altitude_below": 0, "speed_below": 1, "dynamic_pressure_below": 2}
@@ -639,13 +659,19 @@ class NativeLoop:
   """Runs the quiet steps of Simulation.run in C (forces.c cd_run) and books them in the
   Python objects, so that Python sees only the steps whose boundary work needs it.
 
+  A logged step that is otherwise quiet stays in the loop too: the loop copies its context and
+  mjData copies into a sample buffer, and `run` hands each sample's snapshot, in order, to
+  `on_sample(snap, held)` (held: the peak-hold taken at it, runner/peakhold.py `take`).
+
   Args:
     sim: the Simulation (its forces a NativeForceModel). hold: the run's PeakHold, or None
-      when nothing is logged. log_every: steps between logged samples.
+      when nothing is logged. log_every: steps between logged samples (0: none).
+    on_sample: callable(snap, held) that logs one sample, or None.
   """
 
-  def __init__(self, sim, hold, log_every: int):
-    self.sim, self.hold, self.log_every = sim, hold, log_every
+  def __init__(self, sim, hold, log_every: int, on_sample=None, chunk: int = CHUNK_STEPS):
+    self.sim, self.hold, self.log_every, self.on_sample = sim, hold, log_every, on_sample
+    self.chunk = chunk
     self.fm = sim.forces
     self.lib = self.fm._lib
     self.lib.cd_run.argtypes = [ctypes.c_void_p] * 4
@@ -654,6 +680,20 @@ class NativeLoop:
     self._lp_ptr = ctypes.addressof(self.lp)
     self.m_ptr, self.d_ptr = _model_ptr(sim.m), _data_ptr(sim.d)
     self.steps_done = 0
+    fm = self.fm
+    self._rec = ctypes.sizeof(_Ctx) + fm.sd_bytes + 4 * 8
+    cap = self.chunk // max(log_every, 1) + 2 if log_every > 0 and on_sample else 0
+    self._samples = np.zeros(max(cap, 1) * self._rec, dtype=np.uint8)
+    self.lp.samples = _ptr(self._samples)
+    self.lp.sample_cap = cap
+    self.lp.sd_bytes = fm.sd_bytes
+    self._sample_src = []
+    for k in range(cap):
+      o = k * self._rec
+      ctx = _Ctx.from_buffer(self._samples, o)
+      sd = fm._carve(self._samples[o + ctypes.sizeof(_Ctx):o + ctypes.sizeof(_Ctx) + fm.sd_bytes])
+      held = self._samples[o + self._rec - 32:o + self._rec].view(np.float64)
+      self._sample_src.append(((ctx, sd, fm._views(ctx)), held))
 
   def _setup(self, steps: int) -> bool:
     """Fills the chunk's conditions from the Python state; False when this step must be taken
@@ -742,18 +782,18 @@ class NativeLoop:
     lp.window_t0, lp.window = (mon._t0 if stretched else 0.0), pl.WINDOW_S
     lp.spv_body = fm.spv
     hold = self.hold
-    if hold is not None:
+    if hold is not None:  # the loop holds the peaks while it runs (see `_book`)
       (lp.hold_tension, lp.hold_tension_t) = (hold._max["tension"][0],
                                              hold._max["tension"][1] or 0.0)
       (lp.hold_contact, lp.hold_contact_t) = (hold._max["contact_normal"][0],
                                              hold._max["contact_normal"][1] or 0.0)
     else:
       lp.hold_tension = lp.hold_contact = -math.inf
-    lp.log_every = self.log_every
+    lp.log_every = self.log_every if self.on_sample is not None else 0
     lp.steps = steps
     return True
 
-  def run(self, steps: int, max_steps: int = CHUNK_STEPS) -> bool | None:
+  def run(self, steps: int, max_steps: int | None = None) -> bool | None:
     """Takes up to max_steps steps from step count `steps`. Returns None when Python must take
     the next step itself, True when the last step taken needs Python's boundary work (fm.snap
     is its snapshot), False when every step was quiet. `steps_done` counts the steps taken."""
@@ -762,15 +802,20 @@ class NativeLoop:
       return None
     fm, lp = self.fm, self.lp
     fm.c_mortar[:] = 0.0
-    lp.max_steps = max_steps
+    lp.max_steps = self.chunk if max_steps is None else max_steps
     fm.capture = True  # pushes the sequence's changes; the loop arms each step itself
     self.lib.cd_run(fm._ctx_ptr, self.m_ptr, self.d_ptr, self._lp_ptr)
     self.steps_done = lp.steps_done
     self._book()
+    if lp.n_samples:
+      for src, held in self._sample_src[:lp.n_samples]:
+        h = held.tolist()
+        self.on_sample(fm._build_snap(src), {"tension": (h[0], h[1]),
+                                             "contact_normal": (h[2], h[3])})
+      fm.pull()  # the live state again
     if lp.reason == 1:
       return True
     fm.capture = False
-    fm.pull()
     return False
 
   def _book(self) -> None:
@@ -795,11 +840,11 @@ class NativeLoop:
     if lp.rot_track and lp.rot_set:
       seq.rotation_max = lp.rot_max
     hold = self.hold
-    if hold is not None:
-      if lp.hold_tension > hold._max["tension"][0]:
-        hold._max["tension"] = (lp.hold_tension, lp.hold_tension_t)
-      if lp.hold_contact > hold._max["contact_normal"][0]:
-        hold._max["contact_normal"] = (lp.hold_contact, lp.hold_contact_t)
+    if hold is not None:  # what the loop holds since its last sample (or the chunk's start)
+      hold._max["tension"] = ((lp.hold_tension, lp.hold_tension_t)
+                              if lp.hold_tension > -math.inf else (-math.inf, None))
+      hold._max["contact_normal"] = ((lp.hold_contact, lp.hold_contact_t)
+                                     if lp.hold_contact > -math.inf else (-math.inf, None))
     # the previous step's start, as much of its snapshot as the sequence reads from `_prev`
     # (runner/sequence.py advance: line-stretch interpolation; runner/triggers.py: levels)
     n = len(self.fm.slots)

@@ -466,7 +466,10 @@ class Simulation:
     fast = None
     if native_check is not None and c.run.native_loop:
       from chutedyn.runner.native import NativeLoop
-      fast = NativeLoop(self, hold if log else None, log_every)
+      def log_sample(snap: dict, held: dict) -> None:  # a quiet step's logged sample
+        self._log_state(log, snap, seq.phase, held, scene)
+      fast = NativeLoop(self, hold if log else None, log_every if log else 0,
+                        log_sample if log else None)
     start_events = seq.start(None)  # the events due at t = 0 (the first mortar fire)
     if log:
       self._log_events(log, start_events)

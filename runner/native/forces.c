@@ -781,6 +781,11 @@ typedef struct {
   int steps_done, reason, has_prev, pad2;
   double prev_t, prev_length[CD_NC], prev_cm_speed[CD_NC], prev_spv_pos[3];
   double prev_spv_speed, prev_spv_q, last_work[CD_NW];
+  /* logged samples of quiet steps: each record is the context, then the mjData copies
+   * (sd_bytes), then the peak-hold taken at it (4 doubles: tension max, its time, contact
+   * normal force max, its time); the hold restarts at -inf after each */
+  unsigned char *samples;
+  int sample_cap, n_samples, sd_bytes, pad3;
 } cd_loop;
 
 static int diverged(const mjModel *m, const mjData *d) {
@@ -796,7 +801,6 @@ static int needs_python(const cd_ctx *c, const cd_loop *lp, const mjModel *m, co
                         int steps) {
   double t_next = d->time;
   if (c->error || diverged(m, d)) return 1;
-  if ((steps - 1) % lp->log_every == 0) return 1;
   for (int k = 0; k < lp->n_times; k++) if (t_next >= lp->times[k] - 1e-9) return 1;
   const double *pos = c->s_xpos + 3 * lp->spv_body;
   if (pos[2] <= 0.0) return 1;
@@ -879,6 +883,7 @@ int cd_run(cd_ctx *c, const mjModel *m, mjData *d, cd_loop *lp) {
   int steps = lp->steps;
   lp->steps_done = 0;
   lp->has_prev = 0;
+  lp->n_samples = 0;
   for (int n = 0; n < lp->max_steps; n++) {
     c->first = 1;
     mj_step(m, d);
@@ -886,6 +891,18 @@ int cd_run(cd_ctx *c, const mjModel *m, mjData *d, cd_loop *lp) {
     lp->steps_done++;
     if (needs_python(c, lp, m, d, steps)) { lp->reason = RET_PYTHON; return RET_PYTHON; }
     book_quiet(c, lp);
+    if (lp->log_every > 0 && (steps - 1) % lp->log_every == 0) {
+      if (!lp->samples) { lp->reason = RET_PYTHON; return RET_PYTHON; }  /* not reached */
+      size_t rec = sizeof(cd_ctx) + (size_t)lp->sd_bytes + 4 * sizeof(double);
+      unsigned char *r = lp->samples + rec * (size_t)lp->n_samples;
+      memcpy(r, c, sizeof(cd_ctx));
+      memcpy(r + sizeof(cd_ctx), c->s_qpos, (size_t)lp->sd_bytes);  /* one block, see native.py */
+      double held[4] = {lp->hold_tension, lp->hold_tension_t, lp->hold_contact, lp->hold_contact_t};
+      memcpy(r + sizeof(cd_ctx) + lp->sd_bytes, held, sizeof(held));
+      lp->hold_tension = lp->hold_contact = -INFINITY;
+      lp->n_samples++;
+      if (lp->n_samples >= lp->sample_cap) break;
+    }
   }
   lp->reason = RET_CHUNK;
   return RET_CHUNK;
