@@ -39,6 +39,20 @@ def bare_steps(case, n: int) -> float:
   return time.perf_counter() - t0
 
 
+def callback_steps(case, n: int) -> float:
+  """Seconds for n mj_step calls (Python loop) with the case's native callback installed
+  (every call a later-stage one: no riser update or filling advance), from the same start."""
+  from chutedyn.runner.forces import installed
+  sim = Simulation(load_case(case, {"run.force_model": "native"}) if isinstance(case, Path)
+                   else case)
+  m, d = sim.m, sim.d
+  with installed(sim.forces):
+    t0 = time.perf_counter()
+    for _ in range(n):
+      mujoco.mj_step(m, d)
+    return time.perf_counter() - t0
+
+
 def full_run(case, log: bool) -> tuple[float, int]:
   sim = Simulation(case)
   if log:
@@ -129,6 +143,9 @@ def main() -> None:
           f"{w_nolog / steps * 1e6:6.1f} us/step   ratio to bare mj_step {w_nolog / w_bare:5.2f} x")
     print(f"  (bare mj_step measured beside it: {w_bare / steps * 1e6:.1f} us/step)")
   if "native" in results:
+    cb = statistics.median(callback_steps(NOMINAL, steps) for _ in range(args.repeat))
+    print(f"native callback alone: mj_step with it installed {cb / steps * 1e6:.1f} us/step, "
+          f"{(cb - w_bare_all) / steps / 4 * 1e6:.2f} us per call (4 calls per RK4 step)")
     acc = breakdown(load_case(NOMINAL, {"run.force_model": "native"}))
     print("native, one logged run, where the time goes:")
     for k, v in acc.items():

@@ -146,8 +146,12 @@ def _mujoco_paths() -> tuple[Path, Path]:
 
 
 def _compiler() -> str | None:
-  for cc in (os.environ.get("CC"), "cc", "gcc"):
-    if cc and shutil.which(cc):
+  """$CC when set (None when it is not found: no silent substitute), else cc, else gcc."""
+  env = os.environ.get("CC")
+  if env:
+    return env if shutil.which(env.split()[0]) else None
+  for cc in ("cc", "gcc"):
+    if shutil.which(cc):
       return cc
   return None
 
@@ -167,12 +171,13 @@ def build(force: bool = False) -> Path:
     return out
   cc = _compiler()
   if cc is None:
-    raise RuntimeError("no C compiler found (set CC, or install gcc)")
+    raise RuntimeError("no C compiler found (CC=" + os.environ["CC"] + " is not on the PATH)"
+                       if os.environ.get("CC") else "no C compiler found (install gcc, or set CC)")
   inc, lib = _mujoco_paths()
   out.parent.mkdir(parents=True, exist_ok=True)
   fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
   os.close(fd)
-  cmd = [cc, *CFLAGS, f"-I{inc}", str(SOURCE), "-o", tmp, str(lib),
+  cmd = [*cc.split(), *CFLAGS, f"-I{inc}", str(SOURCE), "-o", tmp, str(lib),
          f"-Wl,-rpath,{lib.parent}", "-lm"]
   res = subprocess.run(cmd, capture_output=True, text=True)
   if res.returncode != 0:
@@ -200,6 +205,10 @@ def load():
   mine = (ctypes.sizeof(_Ctx), ctypes.sizeof(_Canopy), ctypes.sizeof(_Node))
   if sizes != mine:  # the ctypes mirror and the C struct disagree: a defect, not a fallback
     raise AssertionError(f"native context layout mismatch: C {sizes}, ctypes {mine}")
+  lib.cd_sizeof_loop.restype = _c_int
+  if lib.cd_sizeof_loop() != ctypes.sizeof(_Loop):
+    raise AssertionError(f"native loop layout mismatch: C {lib.cd_sizeof_loop()}, "
+                         f"ctypes {ctypes.sizeof(_Loop)}")
   lib.cd_install.argtypes = [ctypes.c_void_p]
   lib.cd_install.restype = None
   lib.cd_evaluate.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
@@ -461,6 +470,17 @@ class NativeForceModel(ForceModel):
     if cf.has_tf:
       f.t_f = cf.t_f
 
+  def refresh(self) -> None:
+    """Pushes every Python-side state into the C context: the risers' state (for a caller
+    that set a Riser's fields directly; the sequence never does), the stages, fillings and
+    aero_on of every canopy. The sequence's own changes are pushed at each `capture = True`."""
+    for i in range(len(self.slots)):
+      self._push_riser_state(i)
+      self._fill_seen[i] = None
+      self._push_filling(i, self.c_state[i].filling)
+    self._stages_seen = [None] * len(self.slots)
+    self._push_canopies()
+
   # --- the step-boundary interface of ForceModel -----------------------------------------------
   @property
   def capture(self) -> bool:
@@ -553,7 +573,8 @@ class NativeForceModel(ForceModel):
       cv.append(np.ctypeslib.as_array((_c_double * n).from_address(a)))
     a = ctypes.addressof(ctx) + _Ctx.spv_rho.offset
     n = (_Ctx.snap_time.offset - _Ctx.spv_rho.offset) // 8 + 1
-    return cv, np.ctypeslib.as_array((_c_double * n).from_address(a))
+    return (cv, np.ctypeslib.as_array((_c_double * n).from_address(a)),
+            np.ctypeslib.as_array(ctx.work), np.ctypeslib.as_array(ctx.riser_on))
 
   def _build_snap(self, src=None) -> dict:
     """The snapshot of the step-start call (ForceModel's `snap`, key for key), from the C
@@ -563,10 +584,12 @@ class NativeForceModel(ForceModel):
       if not hasattr(self, "_live"):
         self._live = (self._ctx, self._sd, self._views(self._ctx))
       src = self._live
-    ctx, sd, (cvs, sv) = src
+    ctx, sd, (cvs, sv, work, riser_on) = src
     cap = []
     self.pull(ctx)
     qv = sd.qvel.tolist()
+    xpos, xquat, xmat = sd.xpos.tolist(), sd.xquat.tolist(), sd.xmat.tolist()
+    riser_on = riser_on.tolist()
     for i in range(len(self.c_body)):
       (rho, sound, q, alpha, speed, cm_speed, cds, cds_dot, blend, fw0, fw1, fw2, mb0, mb1, mb2,
        ma0, ma1, ma2, ma3, ma4, ma5, ma6, ma7, vb0, vb1, vb2, af0, af1, af2, am0, am1, am2,
@@ -581,16 +604,16 @@ class NativeForceModel(ForceModel):
           "apparent_mass": (ma0, ma1, ma2, ma3, ma4, ma5, ma6, ma7),
           "vel_body": (vb0, vb1, vb2),
           "apparent_force_body": (af0, af1, af2), "apparent_moment_body": (am0, am1, am2),
-          "pos": sd.xpos[body].tolist(), "quat": sd.xquat[body].tolist(),
-          "vel": qv[co:co + 3], "omega": qv[co + 3:co + 6], "R": sd.xmat[body].tolist(),
+          "pos": xpos[body], "quat": xquat[body],
+          "vel": qv[co:co + 3], "omega": qv[co + 3:co + 6], "R": xmat[body],
           "length": length, "rate": rate, "tension": tension,
           "elastic": elastic, "damping": damp, "mortar_force": mortar,
           "unstretched": rs.unstretched, "torn": rs.torn,
           "unstretched_before_update": self.c_l0_before[i], "ties_broken": rs.broken,
           "riser_stored": stored, "tie_energy": rs.tie_energy, "rip_energy": rs.rip_energy,
-          "riser_events": self.c_riser_events[i], "riser_on": bool(ctx.riser_on[i])})
+          "riser_events": self.c_riser_events[i], "riser_on": riser_on[i] != 0})
     c0 = cap[0]
-    R3 = sd.xmat[self.spv].tolist()
+    R3 = xmat[self.spv]
     so = self.spv_dof
     (s_rho, s_mach, s_q, s_alpha, s_speed, s_ct, s_cn, s_xcp, f0, f1, f2, m0, m1, m2,
      t_snap) = sv.tolist()
@@ -602,7 +625,7 @@ class NativeForceModel(ForceModel):
         "torn": c0["torn"], "unstretched_before_update": c0["unstretched_before_update"],
         "ties_broken": c0["ties_broken"], "riser_stored": c0["riser_stored"],
         "tie_energy": c0["tie_energy"], "rip_energy": c0["rip_energy"],
-        "work": dict(zip(WORK_KEYS, ctx.work)), "riser_events": c0["riser_events"],
+        "work": dict(zip(WORK_KEYS, work.tolist())), "riser_events": c0["riser_events"],
         "spv": {"rho": s_rho, "mach": s_mach, "q": s_q, "alpha": s_alpha, "speed": s_speed,
                 "C_T": s_ct, "C_N": s_cn, "x_cp": s_xcp, "force_world": (f0, f1, f2),
                 "moment_body": (m0, m1, m2), "R": R3},
@@ -611,7 +634,8 @@ class NativeForceModel(ForceModel):
     })
     if self.contact is not None:
       self.snap_contact(snap, sd, c0)
-    snap["spv"].update(self._body_state(sd, self.spv, qv[so:so + 3], qv[so + 3:so + 6]))
+    snap["spv"].update({"pos": xpos[self.spv], "quat": xquat[self.spv], "vel": qv[so:so + 3],
+                        "omega": qv[so + 3:so + 6]})  # ForceModel._body_state
     return snap
 
   def snap_contact(self, snap: dict, sd, c0: dict) -> None:

@@ -563,6 +563,7 @@ class Simulation:
       seq.events.extend(ends)
       summary = build_summary(self, steps=steps, wall_s=wall, status=status)
       summary["run_id"] = run_id
+      summary["force_model"] = self.force_model
       if error is not None:
         summary["error"] = error
       if files:

@@ -3,6 +3,7 @@
 Keys (SI units, named in each key):
   case, status ("complete" | "diverged" | "interrupted" | "error"), events [{name, t_s, ...}],
   run_id (the same as the MCAP metadata's: which log this summary belongs to; added by
+  runner/simulate.py), force_model ("native" | "python": the callback that ran, added by
   runner/simulate.py), error {message, traceback} for status "error",
   peaks {snatch | reefed_inflation | full_inflation: {riser_tension_N, t_s}},
   final {t_s, altitude_m, speed_m_s, descent_rate_m_s, spv_angle_of_attack_deg,

@@ -1,0 +1,321 @@
+"""The native force model (runner/native.py, runner/native/forces.c) against the Python
+reference (runner/forces.py): one callback evaluation, and whole runs.
+
+The native callback is a port of the reference, operation by operation, compiled without FMA
+contraction or fast-math (docs/native.md), so on this machine the two agree bit for bit: every
+summary figure, every logged message and the final MuJoCo state are equal. The tests assert
+the issue's tolerances (1e-12 for one evaluation, 1e-9 relative for runs), which leave room
+for a platform whose libm rounds a transcendental function differently, and they also count
+the values that are not bit-equal, so that a drift shows up in the output of `pytest -rA`.
+
+Run lengths (the whole suite must stay within a few minutes on 2 cores): the nominal and the
+180-degree cases run whole (16.5 s of sim each; the reference takes about 7 s a run). The full
+sequence, whose reference run to 1,000 ft takes about 390 s and whose first 16.5 s are the
+nominal's drogue phase again, runs on its real timeline for its first 2 s (the logged states of
+the first second, the drogue's deployment, ties, ripstitch and reefed opening), and on a
+shortened timeline (the aft cover released at 1 s instead of 16.5 s, the main disreefed 0.5 s
+after its line stretch instead of 4 s, the end at 5 s) that takes in every later event of the
+case in 10,000 steps: the pilot's and the main's deployments, line stretches, openings and the
+main's disreef. The shortened run is also made with run.native_loop = false.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+
+from chutedyn.aero.inflation import Filling
+from chutedyn.runner import native
+from chutedyn.runner.case import load_case
+from chutedyn.runner.forces import ForceModel, installed
+from chutedyn.runner.logread import read_log
+from chutedyn.runner.simulate import Simulation
+
+pytestmark = pytest.mark.skipif(not native.available(),
+                                reason=f"{native.unavailable_reason()}")
+
+#: summary keys that differ between any two runs (identity, cost) or name the model
+SKIP = {"wall_s", "run_id", "sim_s_per_wall_s", "files", "force_model"}
+
+
+def compare(a, b, rel: float, path: str = "", out: dict | None = None) -> dict:
+  """Walks two JSON-like values; returns {"bad": [paths beyond `rel`], "inexact": count of
+  floats that are not bit-equal, "floats": count}."""
+  out = {"bad": [], "inexact": 0, "floats": 0} if out is None else out
+  if isinstance(a, dict):
+    assert isinstance(b, dict) and set(a) - SKIP == set(b) - SKIP, path
+    for k in a:
+      if k not in SKIP:
+        compare(a[k], b[k], rel, f"{path}.{k}", out)
+  elif isinstance(a, (list, tuple)):
+    assert isinstance(b, (list, tuple)) and len(a) == len(b), path
+    for k, (x, y) in enumerate(zip(a, b)):
+      compare(x, y, rel, f"{path}[{k}]", out)
+  elif isinstance(a, float) and isinstance(b, (float, int)):
+    out["floats"] += 1
+    if a != b and not (math.isnan(a) and math.isnan(b)):
+      out["inexact"] += 1
+      if not math.isclose(a, b, rel_tol=rel, abs_tol=0.0):
+        out["bad"].append((path, a, b))
+  else:
+    assert a == b, (path, a, b)
+  return out
+
+
+def _pair(case: str, overrides: dict, tmp_path_factory, name: str, log: bool = True):
+  out = {}
+  for fm in ("python", "native"):
+    c = load_case(case, {**overrides, "run.force_model": fm})
+    sim = Simulation(c)
+    assert sim.force_model == fm
+    folder = tmp_path_factory.mktemp(f"{name}_{fm}") if log else None
+    s = sim.run(folder)
+    assert s["force_model"] == fm and s["status"] == "complete"
+    lg = read_log(folder / "run.mcap") if log else None
+    out[fm] = (s, sim, lg)
+  return out
+
+
+RUNS = {
+    "nominal": ("queen_match/nominal", {}),
+    "attitude_180": ("queen_match/attitude_180", {}),
+    "full_sequence": ("queen_match/full_sequence", {"run.end_time": "2 s"}),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(RUNS))
+def pair(request, tmp_path_factory):
+  case, ov = RUNS[request.param]
+  return request.param, _pair(case, ov, tmp_path_factory, request.param)
+
+
+def test_summary_agrees(pair):
+  """Every figure of summary.json (events, peaks, loads, energy budget, Pflanz, warnings,
+  diagnostics, final state) within 1e-9 relative; the step counts and event names equal."""
+  name, runs = pair
+  (sp, _, _), (sn, _, _) = runs["python"], runs["native"]
+  assert sp["steps"] == sn["steps"]
+  assert [e["name"] for e in sp["events"]] == [e["name"] for e in sn["events"]]
+  res = compare(sp, sn, 1e-9)
+  assert not res["bad"], res["bad"][:5]
+  assert res["floats"] > 100  # the walk reached the figures
+  print(f"{name}: {res['floats']} summary figures, {res['inexact']} not bit-equal")
+
+
+def test_logged_state_agrees(pair):
+  """/state qpos and qvel over the first second within 1e-9 (relative to the largest
+  magnitude of each vector, as positions near 0 have no relative scale of their own); then
+  every message on every topic of the whole log, by the same walk as the summary."""
+  name, runs = pair
+  lp, ln = runs["python"][2], runs["native"][2]
+  sp = [m for m in lp.messages["/state"] if m["t_s"] <= 1.0]
+  sn = [m for m in ln.messages["/state"] if m["t_s"] <= 1.0]
+  assert len(sp) == len(sn) > 10
+  for a, b in zip(sp, sn):
+    assert a["t_s"] == b["t_s"]
+    for key in ("qpos", "qvel"):
+      x, y = np.asarray(a[key]), np.asarray(b[key])
+      scale = max(np.max(np.abs(x)), 1.0)
+      assert np.max(np.abs(x - y)) <= 1e-9 * scale, (name, a["t_s"], key)
+  assert sorted(lp.messages) == sorted(ln.messages)
+  inexact = 0
+  for topic in lp.messages:
+    res = compare(lp.messages[topic], ln.messages[topic], 1e-9, topic)
+    assert not res["bad"], res["bad"][:5]
+    inexact += res["inexact"]
+  print(f"{name}: whole log, {inexact} logged numbers not bit-equal")
+
+
+def test_final_mujoco_state_agrees(pair):
+  """The MuJoCo state after the last step: qpos, qvel and time to 1e-9 (bit-equal here)."""
+  _, runs = pair
+  dp, dn = runs["python"][1].d, runs["native"][1].d
+  assert dp.time == dn.time
+  np.testing.assert_allclose(dn.qpos, dp.qpos, rtol=0, atol=1e-9 * max(1.0, np.abs(dp.qpos).max()))
+  np.testing.assert_allclose(dn.qvel, dp.qvel, rtol=0, atol=1e-9 * max(1.0, np.abs(dp.qvel).max()))
+
+
+@pytest.fixture(scope="module")
+def short_sequence(tmp_path_factory):
+  """The full sequence on a shortened timeline: python, native, and native with
+  run.native_loop = false (every step back to Python)."""
+  ov = {"events.aft_cover_release.at": "1 s", "events.main_disreef.delay": "0.5 s",
+        "run.end_time": "5 s"}
+  runs = _pair("queen_match/full_sequence", ov, tmp_path_factory, "short")
+  c = load_case("queen_match/full_sequence", {**ov, "run.native_loop": False})
+  folder = tmp_path_factory.mktemp("short_native_steps")
+  sim = Simulation(c)
+  runs["native, every step in Python"] = (sim.run(folder), sim, read_log(folder / "run.mcap"))
+  return runs
+
+
+@pytest.mark.parametrize("variant", ["native", "native, every step in Python"])
+def test_short_full_sequence_agrees(short_sequence, variant):
+  """The full sequence with its release at 1 s and the main's disreef 0.5 s after its line
+  stretch, to 5 s: every event type of the case (the drogue's ties and ripstitch, the
+  release, the pilot's and main's deployments, line stretches, reefed and full openings, the
+  disreef), the compiled loop on and off: summaries within 1e-9, every logged message too."""
+  (sp, _, lp), (sn, _, ln) = short_sequence["python"], short_sequence[variant]
+  names = [e["name"] for e in sn["events"]]
+  for ev in ("break_tie", "ripstitch_end", "aft_cover_release", "pilot_full_open",
+             "main_line_stretch", "main_reefed_open", "main_disreef", "main_full_open"):
+    assert ev in names
+  assert [e["name"] for e in sp["events"]] == names
+  assert not compare(sp, sn, 1e-9)["bad"]
+  for topic in lp.messages:
+    assert not compare(lp.messages[topic], ln.messages[topic], 1e-9, topic)["bad"]
+
+
+# --- one callback evaluation -----------------------------------------------------------------
+
+def _prepared(force_model: str, state: dict) -> Simulation:
+  """A full-sequence Simulation at `state` (qpos, qvel, time, eq_active of a reference run)
+  with: the drogue filling on distance progress from a part-filled blend (a filling that
+  interrupts another), its ties broken and its viscous ripstitch tearing (the reference run's
+  riser state), the pilot's riser released, the main filling on time
+  progress with overshoot, apparent mass on for all three."""
+  sim = Simulation(load_case("queen_match/full_sequence", {"run.force_model": force_model}))
+  d = sim.d
+  d.qpos[:], d.qvel[:], d.time = state["qpos"], state["qvel"], state["time"]
+  d.eq_active[:] = state["eq_active"]
+  t = d.time
+  drogue, pilot, main = sim.runs
+  st = drogue.state
+  st.aero_on = True
+  st.start_filling(drogue.stages[1], Filling(t0=t - 0.2, exponent=2.0, t_f=0.4,
+                                             peak_weight=1.3, decay=0.5, speed=60.0))
+  f = Filling(t0=t - 0.05, exponent=1.5, distance=25.0, peak_weight=1.2, decay=0.4, speed=55.0)
+  f._s, f._t, f._v = 2.5, t - 0.001, 52.0
+  st.start_filling(drogue.stages[2], f)
+  assert type(st.stage_a).__name__ == "BlendedStage"
+  rs = sim.risers[0]
+  for k, v in state["riser"].items():
+    setattr(rs, k, v)
+  rs._set_cap()
+  assert rs.viscous_tear and rs.broken == len(rs.ties) and rs.slide_rate > 0.0
+  fm = sim.forces
+  fm.riser_on[1] = False
+  main.state.aero_on = True
+  main.state.start_filling(main.stages[1], Filling(t0=t - 0.1, exponent=1.0, t_f=0.5,
+                                                   peak_weight=1.25, decay=0.5, speed=40.0))
+  for i in range(3):
+    fm.riser_on[i] = i != 1
+    fm.apparent_on[i] = True
+  fm.mortar_force = [0.0, 0.0, 1500.0]
+  if force_model == "native":
+    fm.refresh()
+  return sim
+
+
+def _evaluate(sim: Simulation, first: bool) -> tuple:
+  fm = sim.forces
+  fm.capture = first
+  with installed(fm):
+    mujoco.mj_forward(sim.m, sim.d)
+  snap = fm.snap if first else None
+  return sim.d.qfrc_passive.copy(), sim.d.M.copy(), sim.d.qLD.copy(), dict(fm.work), snap
+
+
+def test_one_evaluation_agrees():
+  """One step-start evaluation and one later-stage evaluation of both models on the same
+  state (see `_prepared`): qfrc_passive, the mass matrix d.M with the apparent mass in it and
+  its factor, the work integrals and the whole snapshot to 1e-12 relative (bit-equal here).
+  The state is a reference run's 0.24 s into the full sequence: the drogue's ties broken, its
+  ripstitch tearing (0.226 to 0.250 s), the riser taut."""
+  ref = Simulation(load_case("queen_match/full_sequence",
+                             {"run.force_model": "python", "run.end_time": "0.24 s"}))
+  ref.run(None)
+  rs = ref.risers[0]
+  state = {"qpos": ref.d.qpos.copy(), "qvel": ref.d.qvel.copy(), "time": ref.d.time,
+           "eq_active": ref.d.eq_active.copy(),
+           "riser": {k: getattr(rs, k) for k in ("broken", "torn", "slide_rate", "t_state",
+                                                 "tie_energy", "rip_energy", "_stowed",
+                                                 "_rip_started", "_held")}}
+  py, nat = _prepared("python", state), _prepared("native", state)
+  assert isinstance(nat.forces, native.NativeForceModel) and type(py.forces) is ForceModel
+  for first in (True, False):
+    a, b = _evaluate(py, first), _evaluate(nat, first)
+    for x, y, what in zip(a[:3], b[:3], ("qfrc_passive", "M", "qLD")):
+      np.testing.assert_allclose(y, x, rtol=1e-12, atol=1e-12 * np.abs(x).max(), err_msg=what)
+    assert not compare(a[3], b[3], 1e-12)["bad"]
+    if first:
+      snap = a[4]
+      # the state exercises what it claims to
+      c0, c1, c2 = snap["canopies"]
+      assert c0["tension"] > 0.0 and 0.0 < c0["blend"] < 1.0 and c0["cds_dot"] != 0.0
+      assert c0["torn"] > 0.0 and c1["tension"] == 0.0 and not c1["riser_on"]
+      assert c2["apparent_mass"][0] > 0.0 and c2["mortar_force"] == 1500.0
+      res = compare(a[4], b[4], 1e-12)
+      assert not res["bad"], res["bad"][:5]
+      assert res["floats"] > 200
+  # the drogue's filling advanced identically in both (written back to the Python object)
+  fp, fn = py.runs[0].state.filling, nat.runs[0].state.filling
+  assert (fp._s, fp._t, fp._v) == (fn._s, fn._t, fn._v) and fp._s > 2.5
+  rp, rn = py.risers[0], nat.risers[0]
+  assert (rp.torn, rp.slide_rate, rp.t_state, rp.cap) == (rn.torn, rn.slide_rate, rn.t_state, rn.cap)
+
+
+def test_hypot_is_pythons():
+  """forces.c's cd_hypot is CPython's math.hypot (3.11's vector_norm), which differs from
+  libm's hypot in the last bit for about 1 in 1000 arguments: checked on 20,000 random pairs
+  over 11 decades, zeros and subnormals."""
+  lib = native.load()
+  rng = np.random.default_rng(7)
+  xs = rng.uniform(-1, 1, (20000, 2)) * 10.0 ** rng.uniform(-8, 3, (20000, 2))
+  pairs = [tuple(p) for p in xs.tolist()] + [(0.0, 0.0), (0.0, -2.0), (3.0, 4.0),
+                                             (1e-310, 3e-310), (-0.0, 1e-300)]
+  assert all(lib.cd_hypot(a, b) == math.hypot(a, b) for a, b in pairs)
+
+
+# --- selection and build ---------------------------------------------------------------------
+
+def test_force_model_key_is_validated(tmp_path):
+  from chutedyn.runner.schema import CaseError
+  with pytest.raises(CaseError) as err:
+    load_case("queen_match/nominal", {"run.force_model": "fortran"})
+  assert "run.force_model" in str(err.value) and "native" in str(err.value)
+
+
+def test_native_is_the_default():
+  assert load_case("queen_match/nominal").run.force_model == "native"
+
+
+def test_fallback_without_compiler(monkeypatch):
+  """No compiler: run.force_model = "native" runs the Python model, with a RuntimeWarning
+  that says why, and the summary names the model that ran."""
+  monkeypatch.setattr(native, "available", lambda: False)
+  monkeypatch.setattr(native, "unavailable_reason",
+                      lambda: "native force model unavailable: no C compiler found")
+  with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    sim = Simulation(load_case("queen_match/nominal", {"run.end_time": "0.01 s"}))
+  assert type(sim.forces) is ForceModel and sim.force_model == "python"
+  assert any("no C compiler" in str(w.message) for w in caught)
+  assert sim.run(None)["force_model"] == "python"
+
+
+def test_build_without_compiler_says_so(monkeypatch, tmp_path):
+  """A missing $CC is an error that names it (no silent substitute), before any build."""
+  monkeypatch.setenv("CHUTEDYN_NATIVE_CACHE", str(tmp_path))
+  monkeypatch.setenv("CC", "no-such-compiler-xyz")
+  with pytest.raises(RuntimeError, match="no-such-compiler-xyz"):
+    native.build(force=True)
+  assert not list(tmp_path.iterdir())
+
+
+def test_build_cache_is_keyed(monkeypatch, tmp_path):
+  """The cache names the library by source hash, MuJoCo version and flags; a build in a fresh
+  cache folder produces a loadable library with the layout runner/native.py mirrors."""
+  monkeypatch.setenv("CHUTEDYN_NATIVE_CACHE", str(tmp_path))
+  path = native.build()
+  assert path.parent == tmp_path and path.exists() and path == native.library_path()
+  import ctypes
+  lib = ctypes.CDLL(str(path))
+  lib.cd_sizeof_ctx.restype = ctypes.c_int
+  assert lib.cd_sizeof_ctx() == ctypes.sizeof(native._Ctx)
+  monkeypatch.setattr(native, "CFLAGS", native.CFLAGS + ["-DCHUTEDYN_TEST"])
+  assert native.library_path() != path
