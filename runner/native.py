@@ -260,13 +260,13 @@ class NativeForceModel(ForceModel):
     self._ctx = ctx
     self._pending = False
     self._snap_native: dict = {}
+    self._keep: list = []   # arrays the C context points into
     super().__init__(m, **kw)
     self._lib = lib
     self._m = m
     n = len(self.slots)
     if n > NC:
       raise ValueError(f"the native force model takes at most {NC} canopies, got {n}")
-    self._keep: list = []   # arrays the C context points into
     self._ctx_ptr = ctypes.addressof(ctx)
     ctx.nc = n
     ctx.spv, ctx.spv_dof = self.spv, self.spv_dof
@@ -284,10 +284,6 @@ class NativeForceModel(ForceModel):
           self._tab2(getattr(ctx, {"c_t": "veh_ct", "c_n": "veh_cn", "x_cp": "veh_xcp",
                                    "c_mq": "veh_cmq"}[name]), tab)
       ctx.has_veh_cmq = int(veh.c_mq is not None)
-    atm = self.atm
-    ctx.atm_zmin, ctx.atm_step, ctx.atm_n = atm.z_min, atm.step, atm.n
-    ctx.atm_rho = _ptr(self._arr(atm._rho))
-    ctx.atm_a = _ptr(self._arr(atm._a))
     # the snapshot's copies of mjData (forces.c cd_evaluate): one block, doubles first (a logged
     # sample of the compiled loop copies it whole), carved into arrays
     self._sd_layout = [("qpos", (m.nq,), np.float64), ("qvel", (m.nv,), np.float64),
@@ -332,13 +328,41 @@ class NativeForceModel(ForceModel):
     self.mjcb = _CALLBACK(ctypes.cast(lib.cd_passive, ctypes.c_void_p).value)
 
   def install(self) -> None:
-    """Points the process-global C callback at this model's context."""
+    """Points the process-global C callback at this model's context, after pushing the
+    canopies' state (a caller that steps MuJoCo itself, without `capture`, changes a
+    CanopyState before installing the model)."""
+    self._push_canopies()
     self._lib.cd_install(self._ctx_ptr)
 
   def uninstall(self) -> None:
     self._lib.cd_install(None)
 
   # --- building the context ------------------------------------------------------------------
+  @property
+  def atm(self):
+    """The atmosphere (aero/atmosphere.py Atmosphere, or analysis/trim.py's
+    FrozenAtmosphere: its values at every altitude, its gradient zero, which a two-row table
+    of equal rows gives exactly)."""
+    return self._atm
+
+  @atm.setter
+  def atm(self, value) -> None:
+    ctx = self._ctx
+    if hasattr(value, "_rho"):
+      ctx.atm_zmin, ctx.atm_step, ctx.atm_n = value.z_min, value.step, value.n
+      ctx.atm_rho = _ptr(self._arr(value._rho))
+      ctx.atm_a = _ptr(self._arr(value._a))
+    elif hasattr(value, "altitude_m") and hasattr(value, "rho") and hasattr(value, "a"):
+      from chutedyn.aero.atmosphere import ALTITUDE_MAX_M, ALTITUDE_MIN_M
+      ctx.atm_zmin, ctx.atm_n = ALTITUDE_MIN_M, 2
+      ctx.atm_step = ALTITUDE_MAX_M - ALTITUDE_MIN_M
+      ctx.atm_rho = _ptr(self._arr([value.rho, value.rho]))
+      ctx.atm_a = _ptr(self._arr([value.a, value.a]))
+    else:
+      raise TypeError(f"the native force model takes an Atmosphere or a FrozenAtmosphere, "
+                      f"not {type(value).__name__}")
+    self._atm = value
+
   def _carve(self, block: np.ndarray) -> types.SimpleNamespace:
     """The mjData copies as arrays over a byte block laid out as `_sd_layout`."""
     out, o = {}, 0
@@ -523,7 +547,9 @@ class NativeForceModel(ForceModel):
       from chutedyn.aero.atmosphere import OutsideAtmosphere
       z = ctx.error_z
       ctx.error = 0
-      atm = self.atm
+      atm = self.atm if hasattr(self.atm, "z_min") else None
+      if atm is None:
+        raise OutsideAtmosphere(f"altitude {z:.1f} m is outside the atmosphere table")
       raise OutsideAtmosphere(
           f"altitude {z:.1f} m is outside the atmosphere table "
           f"[{atm.z_min:.0f}, {atm.z_min + (atm.n - 1) * atm.step:.0f}] m")
@@ -617,6 +643,7 @@ class NativeForceModel(ForceModel):
     so = self.spv_dof
     (s_rho, s_mach, s_q, s_alpha, s_speed, s_ct, s_cn, s_xcp, f0, f1, f2, m0, m1, m2,
      t_snap) = sv.tolist()
+    sd.time = t_snap  # the copies stand for mjData at the step's start: its time too
     snap = self._capture(sd, R3, c0["R"])
     snap.update({
         "t": t_snap, "length": c0["length"], "rate": c0["rate"],
@@ -706,7 +733,8 @@ class NativeLoop:
     self.steps_done = 0
     fm = self.fm
     self._rec = ctypes.sizeof(_Ctx) + fm.sd_bytes + 4 * 8
-    cap = self.chunk // max(log_every, 1) + 2 if log_every > 0 and on_sample else 0
+    # the loop returns when the buffer is full: at most 256 samples (about 5 MB) a chunk
+    cap = min(self.chunk // max(log_every, 1) + 2, 256) if log_every > 0 and on_sample else 0
     self._samples = np.zeros(max(cap, 1) * self._rec, dtype=np.uint8)
     self.lp.samples = _ptr(self._samples)
     self.lp.sample_cap = cap

@@ -14,6 +14,7 @@ import os
 import time
 import traceback
 import uuid
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -192,7 +193,7 @@ class Simulation:
     self.canopy = runs[0].state
     self.riser = self.risers[0]
     self.mortar = self.mortars[0]
-    model_class = self._force_model_class(c.run.force_model)
+    model_class = self._force_model_class(c.run.force_model, len(slots))
     self.forces = model_class(m, atmosphere=self.atmosphere, vehicle=self.vehicle, slots=slots,
                               parachute_aero=c.switches.parachute_aero,
                               spv_aero=c.switches.spv_aero)
@@ -227,16 +228,20 @@ class Simulation:
   # --- layout ----------------------------------------------------------------------------------
   force_model_note: str | None = None
 
-  def _force_model_class(self, name: str):
+  def _force_model_class(self, name: str, canopies: int):
     """ForceModel ("python", runner/forces.py) or NativeForceModel ("native",
-    runner/native.py); without a C compiler the native one falls back to Python, saying so."""
+    runner/native.py); without a C compiler (or with more canopies than its context holds)
+    the native one falls back to Python, saying so."""
     if name == "python":
       return ForceModel
     from chutedyn.runner import native
+    why = None
     if not native.available():
-      self.force_model_note = (f"run.force_model = \"native\" falls back to \"python\": "
-                               f"{native.unavailable_reason()}")
-      import warnings
+      why = native.unavailable_reason()
+    elif canopies > native.NC:
+      why = f"the native force model holds at most {native.NC} canopies, this system has {canopies}"
+    if why is not None:
+      self.force_model_note = f"run.force_model = \"native\" falls back to \"python\": {why}"
       warnings.warn(self.force_model_note, RuntimeWarning, stacklevel=3)
       return ForceModel
     return native.NativeForceModel
