@@ -75,7 +75,7 @@ def breakdown(case) -> dict:
   acc: dict = {}
   stack: list = []
   patches = [(native.NativeLoop, "run", "compiled loop"),
-             (native.NativeForceModel, "_build_snap", "snapshots"),
+             (native.NativeForceModel, "_build_snap", "snapshots (samples, handed-back steps)"),
              (Simulation, "_log_state", "log: building the messages"),
              (scene.SceneBuilder, "update", "log: /scene message"),
              (mcaplog.McapLog, "write", "log: serialising, MCAP writer")]
@@ -143,13 +143,25 @@ def main() -> None:
           f"{w_nolog / steps * 1e6:6.1f} us/step   ratio to bare mj_step {w_nolog / w_bare:5.2f} x")
     print(f"  (bare mj_step measured beside it: {w_bare / steps * 1e6:.1f} us/step)")
   if "native" in results:
-    cb = statistics.median(callback_steps(NOMINAL, steps) for _ in range(args.repeat))
-    print(f"native callback alone: mj_step with it installed {cb / steps * 1e6:.1f} us/step, "
-          f"{(cb - w_bare_all) / steps / 4 * 1e6:.2f} us per call (4 calls per RK4 step)")
+    pairs = [(bare_steps(base, steps), callback_steps(NOMINAL, steps)) for _ in range(args.repeat)]
+    b0 = statistics.median(p[0] for p in pairs)
+    cb = statistics.median(p[1] for p in pairs)
+    print(f"native callback alone (mj_step in a Python loop with it installed, beside a bare "
+          f"one): {cb / steps * 1e6:.1f} against {b0 / steps * 1e6:.1f} us/step, "
+          f"{(cb - b0) / steps / 4 * 1e6:.2f} us per call (4 calls per RK4 step)")
+    w_log, w_nolog, w_bare = results["native"]
+    print("native, where the time of a logged run goes (medians above):")
+    print(f"  compiled loop and boundary work (the run without a log) {w_nolog:6.3f} s "
+          f"{w_nolog / steps * 1e6:6.1f} us/step  {w_nolog / w_bare:4.2f} x bare")
+    print(f"  logging (with log less without)                        {w_log - w_nolog:6.3f} s "
+          f"{(w_log - w_nolog) / steps * 1e6:6.1f} us/step  {(w_log - w_nolog) / w_bare:4.2f} x bare")
     acc = breakdown(load_case(NOMINAL, {"run.force_model": "native"}))
-    print("native, one logged run, where the time goes:")
-    for k, v in acc.items():
-      print(f"  {k:50s} {v:6.3f} s   {v / steps * 1e6:6.1f} us/step")
+    logging = {k: v for k, v in acc.items() if k.startswith(("snapshots", "log:"))}
+    total = sum(logging.values())
+    print("  the logging's parts, shares by timers in one more logged run (the timers' own cost "
+          "inflates that run):")
+    for k, v in logging.items():
+      print(f"    {k:40s} {v / total * 100:4.0f} %")
   if "native" in results and "python" in results:
     print(f"speed-up native over python: {results['python'][0] / results['native'][0]:.1f} x "
           f"with log, {results['python'][1] / results['native'][1]:.1f} x without")

@@ -612,7 +612,9 @@ class NativeForceModel(ForceModel):
       src = self._live
     ctx, sd, (cvs, sv, work, riser_on) = src
     cap = []
-    self.pull(ctx)
+    live = ctx is self._ctx
+    if live:
+      self.pull()
     qv = sd.qvel.tolist()
     xpos, xquat, xmat = sd.xpos.tolist(), sd.xquat.tolist(), sd.xmat.tolist()
     riser_on = riser_on.tolist()
@@ -621,7 +623,18 @@ class NativeForceModel(ForceModel):
        ma0, ma1, ma2, ma3, ma4, ma5, ma6, ma7, vb0, vb1, vb2, af0, af1, af2, am0, am1, am2,
        length, rate, tension, elastic, damp, mortar, stored) = cvs[i].tolist()
       body, co = self.c_body[i], self.c_dof[i]
-      rs = self.c_riser[i]
+      if live:  # the Python Riser, just pulled
+        rs = self.c_riser[i]
+        unstretched, torn, broken = rs.unstretched, rs.torn, rs.broken
+        tie_energy, rip_energy = rs.tie_energy, rs.rip_energy
+        l0_before, events = self.c_l0_before[i], self.c_riser_events[i]
+      else:  # a logged sample's copy (a quiet step: no riser event); Riser.unstretched's sum
+        cp = ctx.c[i]
+        cr = cp.riser
+        torn, broken = cr.torn, cr.broken
+        unstretched = cr.length - cr.stowed + torn
+        tie_energy, rip_energy = cr.tie_energy, cr.rip_energy
+        l0_before, events = cp.l0_before, []
       cap.append({
           "name": self.slots[i].name, "rho": rho, "mach": speed / sound, "q": q,
           "alpha": alpha, "speed": speed, "cm_speed": cm_speed,
@@ -634,10 +647,10 @@ class NativeForceModel(ForceModel):
           "vel": qv[co:co + 3], "omega": qv[co + 3:co + 6], "R": xmat[body],
           "length": length, "rate": rate, "tension": tension,
           "elastic": elastic, "damping": damp, "mortar_force": mortar,
-          "unstretched": rs.unstretched, "torn": rs.torn,
-          "unstretched_before_update": self.c_l0_before[i], "ties_broken": rs.broken,
-          "riser_stored": stored, "tie_energy": rs.tie_energy, "rip_energy": rs.rip_energy,
-          "riser_events": self.c_riser_events[i], "riser_on": riser_on[i] != 0})
+          "unstretched": unstretched, "torn": torn,
+          "unstretched_before_update": l0_before, "ties_broken": broken,
+          "riser_stored": stored, "tie_energy": tie_energy, "rip_energy": rip_energy,
+          "riser_events": events, "riser_on": riser_on[i] != 0})
     c0 = cap[0]
     R3 = xmat[self.spv]
     so = self.spv_dof
@@ -864,10 +877,10 @@ class NativeLoop:
         h = held.tolist()
         self.on_sample(fm._build_snap(src), {"tension": (h[0], h[1]),
                                              "contact_normal": (h[2], h[3])})
-      fm.pull()  # the live state again
     if lp.reason == 1:
-      return True
+      return True  # the snapshot of the handed-back step pulls the state
     fm.capture = False
+    fm.pull()
     return False
 
   def _book(self) -> None:
