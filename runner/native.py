@@ -702,8 +702,9 @@ class _Loop(ctypes.Structure):
               ("rot_max", _c_double), ("rot_set", _c_int),
               ("hold_tension", _c_double), ("hold_tension_t", _c_double),
               ("hold_contact", _c_double), ("hold_contact_t", _c_double),
-              ("peak_set", _c_int * NC), ("peak_tension", _c_double * NC),
-              ("peak_t", _c_double * NC), ("last_tension", _c_double * NC),
+              ("snatch", _c_int * NC), ("pk_set", (_c_int * NC) * 3),
+              ("pk_v", (_c_double * NC) * 3), ("pk_t", (_c_double * NC) * 3),
+              ("last_tension", _c_double * NC), ("snatch_dip", _c_double),
               ("steps_done", _c_int), ("reason", _c_int), ("has_prev", _c_int), ("pad2", _c_int),
               ("prev_t", _c_double), ("prev_length", _c_double * NC),
               ("prev_cm_speed", _c_double * NC), ("prev_spv_pos", _c_double * 3),
@@ -715,6 +716,8 @@ class _Loop(ctypes.Structure):
 
 _LEVELS = {"altitude_below": 0, "speed_below": 1, "dynamic_pressure_below": 2}
 _UNTRACKED = ("stowed", "mortar", "bag", "released")
+_SNATCH = {"closed": 0, "ties": 1, "rising": 2, "falling": 3}
+_SNATCH_NAMES = ("closed", "ties", "rising", "falling")
 #: steps per chunk: the stop signals and the progress callback are checked between chunks
 CHUNK_STEPS = 1000
 
@@ -801,14 +804,16 @@ class NativeLoop:
           return False
         lp.open_check[i] = 1
       if c.phase not in _UNTRACKED:
-        if c.snatch in ("ties", "rising", "falling"):
+        infl = c.peaks.get(f"{c.stages[c.stage].name}_inflation")
+        if c.snatch not in _SNATCH or (infl is None and c.snatch != "ties"):
           return False
         lp.track[i] = 1
+        lp.snatch[i] = _SNATCH[c.snatch]
         lp.last_torn[i] = c.last_torn
-        pk = c.peaks[f"{c.stages[c.stage].name}_inflation"]
-        lp.peak_set[i] = int(pk.t is not None)
-        lp.peak_tension[i] = pk.tension
-        lp.peak_t[i] = pk.t if pk.t is not None else 0.0
+        for k, pk in enumerate((c.tie_peak, c.peaks["snatch"], infl)):
+          lp.pk_set[k][i] = int(pk is not None and pk.t is not None)
+          lp.pk_v[k][i] = pk.tension if pk is not None else 0.0
+          lp.pk_t[k][i] = pk.t if pk is not None and pk.t is not None else 0.0
         lp.last_tension[i] = c.last_tension
     if len(times) > 32 or len(levels) > 8 or n > NC:
       return False
@@ -818,6 +823,8 @@ class NativeLoop:
     lp.n_levels = len(levels)
     for k, (kind, level) in enumerate(levels):
       lp.level_kind[k], lp.level[k] = kind, level
+    from chutedyn.runner.sequence import SNATCH_DIP
+    lp.snatch_dip = SNATCH_DIP
     lp.attach_check = int(seq.canopies[0].phase != "released")
     lp.attach_peak = seq.attach_peak[0]
     lp.rot_track = int(seq.release_axis is not None and seq.canopies[-1].line_stretch_t is not None)
@@ -899,9 +906,12 @@ class NativeLoop:
       i = c.index
       if lp.track[i]:
         c.last_tension = lp.last_tension[i]
-        if lp.peak_set[i]:
-          pk = c.peaks[f"{c.stages[c.stage].name}_inflation"]
-          pk.tension, pk.t = lp.peak_tension[i], lp.peak_t[i]
+        c.snatch = _SNATCH_NAMES[lp.snatch[i]]
+        peaks = (c.tie_peak, c.peaks["snatch"],
+                 c.peaks.get(f"{c.stages[c.stage].name}_inflation"))
+        for k, pk in enumerate(peaks):
+          if pk is not None and lp.pk_set[k][i]:
+            pk.tension, pk.t = lp.pk_v[k][i], lp.pk_t[k][i]
     if lp.rot_track and lp.rot_set:
       seq.rotation_max = lp.rot_max
     hold = self.hold

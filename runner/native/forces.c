@@ -775,8 +775,11 @@ typedef struct {
   double omega_dt_max, rate_max[2], erot[2];
   double rot_max; int rot_set;
   double hold_tension, hold_tension_t, hold_contact, hold_contact_t;
-  int peak_set[CD_NC];
-  double peak_tension[CD_NC], peak_t[CD_NC], last_tension[CD_NC];
+  /* runner/sequence.py _track_peaks: the snatch window's state (0 closed, 1 ties, 2 rising,
+   * 3 falling) and the peaks it feeds: [0] the current tie's, [1] the snatch, [2] the
+   * current stage's inflation */
+  int snatch[CD_NC], pk_set[3][CD_NC];
+  double pk_v[3][CD_NC], pk_t[3][CD_NC], last_tension[CD_NC], snatch_dip;
   /* out */
   int steps_done, reason, has_prev, pad2;
   double prev_t, prev_length[CD_NC], prev_cm_speed[CD_NC], prev_spv_pos[3];
@@ -852,10 +855,23 @@ static void book_quiet(const cd_ctx *c, cd_loop *lp) {
   for (int i = 0; i < c->nc; i++) {
     if (!lp->track[i]) continue;
     double tension = c->c[i].tension;
+#define OFFER(k) if (!lp->pk_set[k][i] || tension > lp->pk_v[k][i]) { \
+      lp->pk_set[k][i] = 1; lp->pk_v[k][i] = tension; lp->pk_t[k][i] = t; }
+    if (lp->snatch[i] == 1) { OFFER(0); continue; }
+    double last = lp->last_tension[i];
     lp->last_tension[i] = tension;
-    if (!lp->peak_set[i] || tension > lp->peak_tension[i]) {
-      lp->peak_set[i] = 1; lp->peak_tension[i] = tension; lp->peak_t[i] = t;
+    if (lp->snatch[i] == 2) {
+      if (!lp->pk_set[1][i] || tension >= lp->pk_v[1][i]) { OFFER(1); continue; }
+      lp->snatch[i] = 3;
     }
+    if (lp->snatch[i] == 3) {
+      if (tension == 0.0 || (tension > last && last < lp->snatch_dip * lp->pk_v[1][i]))
+        lp->snatch[i] = 0;
+      else if (tension > last) { lp->snatch[i] = 2; continue; }
+      else continue;
+    }
+    OFFER(2);
+#undef OFFER
   }
   if (lp->rot_track) {
     const double *R = c->s_xmat + 9 * lp->spv_body;
