@@ -250,9 +250,16 @@ _EVENT_NAMES = {1: "break_tie", 2: "ripstitch_start", 3: "ripstitch_end"}
 
 
 class NativeForceModel(ForceModel):
-  """ForceModel's interface, evaluated by runner/native/forces.c (same arguments)."""
+  """ForceModel's interface (same arguments), evaluated by runner/native/forces.c.
 
-  native = True
+  Besides ForceModel's attributes: `mjcb`, the C function pointer that runner/forces.py
+  `installed` hands to MuJoCo (after `install()`, which points the C callback at this model's
+  context); `refresh()`; `pull()`; `check_error()` (OutsideAtmosphere after a step whose
+  callback met an altitude off the table: C cannot raise). `mortar_force`, `riser_on` and
+  `apparent_on` are numpy views of the C context (assign items; do not rebind them).
+  """
+
+  native = True  # Simulation.force_model reads it
 
   def __init__(self, m, **kw):
     lib = load()

@@ -738,11 +738,10 @@ void cd_passive(const mjModel *m, mjData *d) {
   if (installed_ctx) cd_evaluate(installed_ctx, m, d);
 }
 
-/* Fixed-size checks for the ctypes mirror (runner/native.py compares them at load). */
+/* Struct sizes for the ctypes mirror (runner/native.py compares them at load). */
 int cd_sizeof_ctx(void) { return (int)sizeof(cd_ctx); }
 int cd_sizeof_canopy(void) { return (int)sizeof(canopy_t); }
 int cd_sizeof_node(void) { return (int)sizeof(stage_node); }
-int cd_offsetof_spv_rho(void) { return (int)((char *)&((cd_ctx *)0)->spv_rho - (char *)0); }
 
 /* ---- the compiled step loop (runner/native.py NativeLoop) -----------------------------------
  * Runs mj_step with this context installed and returns to Python at the first step whose
