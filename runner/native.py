@@ -44,9 +44,11 @@ CFLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-st
 NC = 8        # CD_NC
 NODES = 64    # CD_NODES
 NEV = 8       # CD_NEV
-NW = 7        # CD_NW
+NW = 8        # CD_NW
+#: ForceModel.work's keys in order; "contact" (a cluster's contact work, ForceModel._contact_work)
+#: stays 0 here: a system with cluster contacts runs the Python model (runner/simulate.py)
 WORK_KEYS = ("drag", "riser", "riser_damping", "ripstitch", "apparent_mass_flux",
-             "aero_rotation_spv", "aero_rotation_parachute")
+             "aero_rotation_spv", "aero_rotation_parachute", "contact")
 
 _c_int, _c_double, _p = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
 
@@ -718,7 +720,9 @@ class _Loop(ctypes.Structure):
               ("prev_spv_speed", _c_double), ("prev_spv_q", _c_double),
               ("last_work", _c_double * NW),
               ("samples", _p), ("sample_cap", _c_int), ("n_samples", _c_int),
-              ("sd_bytes", _c_int), ("pad3", _c_int)]
+              ("sd_bytes", _c_int), ("logging", _c_int),
+              ("next_log", _c_double), ("half_dt", _c_double), ("log_dt", _c_double),
+              ("hold_c", _c_double * NC), ("hold_c_t", _c_double * NC)]
 
 
 _LEVELS = {"altitude_below": 0, "speed_below": 1, "dynamic_pressure_below": 2}
@@ -746,6 +750,8 @@ class NativeLoop:
   def __init__(self, sim, hold, log_every: int, on_sample=None, chunk: int = CHUNK_STEPS):
     self.sim, self.hold, self.log_every, self.on_sample = sim, hold, log_every, on_sample
     self.chunk = chunk
+    #: the log's clock, runner/simulate.py's `next_log` (s): set before `run`, read after
+    self.next_log = 0.0
     self.fm = sim.forces
     self.lib = self.fm._lib
     self.lib.cd_run.argtypes = [ctypes.c_void_p] * 4
@@ -755,7 +761,8 @@ class NativeLoop:
     self.m_ptr, self.d_ptr = _model_ptr(sim.m), _data_ptr(sim.d)
     self.steps_done = 0
     fm = self.fm
-    self._rec = ctypes.sizeof(_Ctx) + fm.sd_bytes + 4 * 8
+    self._nheld = 4 + 2 * NC
+    self._rec = ctypes.sizeof(_Ctx) + fm.sd_bytes + self._nheld * 8
     # the loop returns when the buffer is full: at most 256 samples (about 5 MB) a chunk
     cap = min(self.chunk // max(log_every, 1) + 2, 256) if log_every > 0 and on_sample else 0
     self._samples = np.zeros(max(cap, 1) * self._rec, dtype=np.uint8)
@@ -767,7 +774,7 @@ class NativeLoop:
       o = k * self._rec
       ctx = _Ctx.from_buffer(self._samples, o)
       sd = fm._carve(self._samples[o + ctypes.sizeof(_Ctx):o + ctypes.sizeof(_Ctx) + fm.sd_bytes])
-      held = self._samples[o + self._rec - 32:o + self._rec].view(np.float64)
+      held = self._samples[o + self._rec - 8 * self._nheld:o + self._rec].view(np.float64)
       self._sample_src.append(((ctx, sd, fm._views(ctx)), held))
 
   def _setup(self, steps: int) -> bool:
@@ -775,7 +782,11 @@ class NativeLoop:
     by Python (a state the loop does not book: a mortar stroke, a snatch window, ...)."""
     sim, fm, lp = self.sim, self.fm, self.lp
     seq, mon = sim.sequence, sim.monitor
-    if sim._hulls or seq.done or sim.contacts.active:
+    if sim._hulls or getattr(sim, "cluster", None) is not None or seq.done \
+        or sim.contacts.active:
+      return False
+    schedule = getattr(sim, "schedule", None)
+    if schedule is not None and not schedule.fixed:  # the adaptive step decides every step
       return False
     for s0, n, _ in sim._stroke.values():
       if steps < s0 + n:
@@ -847,7 +858,9 @@ class NativeLoop:
     if stretched and mon._w0 is None:
       return False
     lp.line_stretched = int(stretched)
-    lp.mon_dt, lp.omega_dt_limit, lp.omega_dt_max = mon.dt, pl.OMEGA_DT, mon.omega_dt_max
+    # Monitor.step's dt: the step just taken (fixed here)
+    lp.mon_dt, lp.omega_dt_limit, lp.omega_dt_max = (sim.m.opt.timestep, pl.OMEGA_DT,
+                                                      mon.omega_dt_max)
     for b, name in enumerate(pl._BODIES):
       lp.rate_max[b], lp.erot[b] = mon.rate_max[name], mon._erot[name]
       for k in range(3):
@@ -866,9 +879,18 @@ class NativeLoop:
                                              hold._max["tension"][1] or 0.0)
       (lp.hold_contact, lp.hold_contact_t) = (hold._max["contact_normal"][0],
                                              hold._max["contact_normal"][1] or 0.0)
+      held = hold._max.get("canopy_tension", {})
+      for i in range(NC):
+        v, t = held.get(i, (-math.inf, None))
+        lp.hold_c[i], lp.hold_c_t[i] = v, t if t is not None else 0.0
     else:
       lp.hold_tension = lp.hold_contact = -math.inf
-    lp.log_every = self.log_every if self.on_sample is not None else 0
+      for i in range(NC):
+        lp.hold_c[i] = -math.inf
+    lp.log_every = self.log_every
+    lp.logging = int(self.on_sample is not None and self.log_every > 0)
+    dt = sim.case.run.timestep  # runner/simulate.py's dt: the fine step
+    lp.next_log, lp.half_dt, lp.log_dt = self.next_log, 0.5 * dt, self.log_every * dt
     lp.steps = steps
     return True
 
@@ -886,11 +908,14 @@ class NativeLoop:
     self.lib.cd_run(fm._ctx_ptr, self.m_ptr, self.d_ptr, self._lp_ptr)
     self.steps_done = lp.steps_done
     self._book()
+    self.next_log = lp.next_log
+    n = len(fm.slots)
     if lp.n_samples:
       for src, held in self._sample_src[:lp.n_samples]:
         h = held.tolist()
-        self.on_sample(fm._build_snap(src), {"tension": (h[0], h[1]),
-                                             "contact_normal": (h[2], h[3])})
+        self.on_sample(fm._build_snap(src), {
+            "tension": (h[0], h[1]), "contact_normal": (h[2], h[3]),
+            "canopy_tension": {i: (h[4 + i], h[4 + NC + i]) for i in range(1, n)}})
     if lp.reason == 1:
       return True  # the snapshot of the handed-back step pulls the state
     fm.capture = False
@@ -927,6 +952,9 @@ class NativeLoop:
                               if lp.hold_tension > -math.inf else (-math.inf, None))
       hold._max["contact_normal"] = ((lp.hold_contact, lp.hold_contact_t)
                                      if lp.hold_contact > -math.inf else (-math.inf, None))
+      hold._max["canopy_tension"] = {i: (lp.hold_c[i], lp.hold_c_t[i])
+                                     for i in range(1, len(self.fm.slots))
+                                     if lp.hold_c[i] > -math.inf}
     # the previous step's start, as much of its snapshot as the sequence reads from `_prev`
     # (runner/sequence.py advance: line-stretch interpolation; runner/triggers.py: levels)
     n = len(self.fm.slots)

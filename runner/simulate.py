@@ -31,14 +31,15 @@ from chutedyn.models import (CanopyBody, ParachuteGeometry, PartBody, RiserPath,
                              build_system_mjcf)
 from chutedyn.runner.contact import ContactProbe, ContactTracker
 from chutedyn.runner.forces import CanopySlot, CanopyState, ForceModel, installed
-from chutedyn.runner.mcaplog import ERROR, INFO, WARNING, McapLog
+from chutedyn.runner.mcaplog import ERROR, INFO, WARNING, McapLog, canopy_topics
 from chutedyn.runner.peakhold import PeakHold
 from chutedyn.runner.runfiles import OutputError, RunFiles, StopSignals, describe_os_error
-from chutedyn.runner.scene import SceneBuilder
+from chutedyn.runner.scene import SceneBuilder, SitePoses
 from chutedyn.runner.plausibility import Monitor
 from chutedyn.runner.case import recheck
 from chutedyn.runner.schema import CaseError
 from chutedyn.runner.sequence import CanopyRun, Sequence
+from chutedyn.runner.stepping import StepSchedule
 from chutedyn.runner.system import attach_points, expand
 from chutedyn.runner.summary import build_summary
 
@@ -193,7 +194,9 @@ class Simulation:
     self.canopy = runs[0].state
     self.riser = self.risers[0]
     self.mortar = self.mortars[0]
-    model_class = self._force_model_class(c.run.force_model, len(slots))
+    model_class = self._force_model_class(
+        c.run.force_model, len(slots),
+        any(cb.collision_radius is not None for cb in self._canopy_bodies))
     self.forces = model_class(m, atmosphere=self.atmosphere, vehicle=self.vehicle, slots=slots,
                               parachute_aero=c.switches.parachute_aero,
                               spv_aero=c.switches.spv_aero)
@@ -211,10 +214,26 @@ class Simulation:
     self.contacts = ContactTracker()
     self._weld = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.eq_obj1id[k]): k
                   for k in range(m.neq)}
-    self._stroke: dict = {}      # canopy index -> (first step, steps, force N)
-    self._steps = 0
+    self._stroke: dict = {}      # canopy index -> (first step, steps, force N) of its stroke
+    self._steps = 0              # steps taken, counted in fine steps (runner/stepping.py)
+    self._fine_dt = m.opt.timestep
+    self._poses = SitePoses(m)
+    from chutedyn.runner.cluster import ClusterMonitor
+    self.cluster = ClusterMonitor(self) if any(int(cv.count) > 1 for cv in c.canopies.values()) \
+        else None
     self._hulls = [(i, m.geom(f"{cb.prefix}canopy_hull").id, self._inflated_radius(i))
                    for i, cb in enumerate(self._canopy_bodies) if cb.collision_radius is not None]
+    # the BVH node of each hull sphere that is alone in its body's tree (its box, centred)
+    if self._hulls:
+      from chutedyn.runner.cluster import contact_power
+      self.forces.contact_power = contact_power
+    self._hull_nodes = {}
+    for _, g, _ in self._hulls:
+      b = int(m.geom_bodyid[g])
+      a, n = int(m.body_bvhadr[b]), int(m.body_bvhnum[b])
+      for k in range(a, a + n):
+        if int(m.bvh_nodeid[k]) == g:
+          self._hull_nodes[g] = k
     from chutedyn.runner.triggers import Trigger
     self.sequence = Sequence(canopies=runs,
                              triggers=[Trigger(n, e) for n, e in (c.events or {}).items()],
@@ -228,10 +247,11 @@ class Simulation:
   # --- layout ----------------------------------------------------------------------------------
   force_model_note: str | None = None
 
-  def _force_model_class(self, name: str, canopies: int):
+  def _force_model_class(self, name: str, canopies: int, cluster_contact: bool = False):
     """ForceModel ("python", runner/forces.py) or NativeForceModel ("native",
-    runner/native.py); without a C compiler (or with more canopies than its context holds)
-    the native one falls back to Python, saying so."""
+    runner/native.py); without a C compiler, with more canopies than its context holds, or
+    with a cluster spread by contact (whose contact work, ForceModel._contact_work, only the
+    Python model computes), the native one falls back to Python, saying so."""
     if name == "python":
       return ForceModel
     from chutedyn.runner import native
@@ -240,6 +260,8 @@ class Simulation:
       why = native.unavailable_reason()
     elif canopies > native.NC:
       why = f"the native force model holds at most {native.NC} canopies, this system has {canopies}"
+    elif cluster_contact:
+      why = "a cluster spread by contact: its contact work is computed by the Python model only"
     if why is not None:
       self.force_model_note = f"run.force_model = \"native\" falls back to \"python\": {why}"
       warnings.warn(self.force_model_note, RuntimeWarning, stacklevel=3)
@@ -324,7 +346,7 @@ class Simulation:
     fm.apparent_on[i] = True
     run = self.runs[i]
     mo = self.mortars[i]
-    dt = m.opt.timestep
+    dt = self._fine_dt  # adaptive step: a stroke is taken at the fine step (runner/stepping.py)
     if mo is not None:
       n = mo.steps(dt)
       self._stroke[i] = (self._steps, n, mo.step_force(dt))
@@ -461,11 +483,14 @@ class Simulation:
     m, d, fm, seq = self.m, self.d, self.forces, self.sequence
     dt = m.opt.timestep
     log_every = max(1, int(round(1.0 / (c.run.log_rate * dt))))
+    # adaptive step (runner/stepping.py): steps are counted in time, in fine steps dt
+    schedule = self.schedule = StepSchedule(self)
+    log_dt, next_log, fine_steps = log_every * dt, 0.0, 0
     ends = [x for x in (c.sequence.aft_cover_release, c.run.end_time) if x is not None]
     t_end = min(ends) if ends else math.inf
     run_id = uuid.uuid4().hex
     log = self._open_log(files, run_id) if files else None
-    scene = SceneBuilder(m, self.runs[0].stages[-1].drag_area) if log else None
+    scene = self._scene_builder() if log else None
     hold = PeakHold()
     native_check = getattr(fm, "check_error", None)
     fast = None
@@ -491,11 +516,20 @@ class Simulation:
             if stop.requested:
               raise KeyboardInterrupt(stop.requested)
             # the compiled loop takes the quiet steps (runner/native.py NativeLoop) and hands
-            # back the first step whose boundary work below needs Python
-            handed = fast.run(steps) if fast is not None else None
+            # back the first step whose boundary work below needs Python; it runs only at the
+            # fixed step (schedule.fixed), so each of its steps is one fine step
+            handed = None
+            if fast is not None:
+              fast.next_log = next_log
+              handed = fast.run(fine_steps)
             if handed is not None:
-              steps += fast.steps_done
-              self._steps = steps
+              k = fast.steps_done
+              steps += k
+              fine_steps += k
+              schedule.fine_steps += k  # what schedule.step counts at the fixed step
+              self._steps = fine_steps
+              next_log = fast.next_log
+              h = dt
               if not handed:
                 if progress is not None:
                   now = time.perf_counter()
@@ -505,8 +539,11 @@ class Simulation:
                 continue
             else:
               fm.capture = True
-              for i, (s0, n, force) in self._stroke.items():
-                fm.mortar_force[i] = force if s0 <= steps < s0 + n else 0.0
+              h = schedule.step(snap or None, d.time)  # adaptive step (runner/stepping.py)
+              if h != m.opt.timestep:                  # adaptive step
+                self._set_step(h)                      # adaptive step
+              for i, (s0, n, force) in self._stroke.items():  # s0, n in fine steps
+                fm.mortar_force[i] = force if s0 <= fine_steps < s0 + n else 0.0
             try:
               if handed is None:
                 mujoco.mj_step(m, d)
@@ -517,10 +554,11 @@ class Simulation:
                              f"'{seq.phase}': {err}", d.time, seq.phase, snap) from err
             if handed is None:
               steps += 1
-              self._steps = steps
+              fine_steps += int(round(h / dt))  # adaptive step: the time taken, in fine steps
+              self._steps = fine_steps
             snap = fm.snap
-            if self._hulls:
-              self._size_hulls(snap)
+            if self.cluster is not None:  # clusters only (runner/cluster.py)
+              self._cluster_step(snap)
             self._check(snap)
             phase = seq.phase  # the phase during the step just taken
             self.monitor.step(snap, seq.at_line_stretch is not None)
@@ -529,10 +567,12 @@ class Simulation:
               for ev in self.contacts.update(snap["t"], snap["contact"]):
                 seq.events.append(ev)
                 new.append(ev)
+            schedule.note(new)  # adaptive step: the time of the latest event
             if log:
               hold.offer(snap)
-              if (steps - 1) % log_every == 0:
+              if snap["t"] >= next_log - 0.5 * dt:  # every log_dt of sim time (stepping)
                 self._log_state(log, snap, phase, hold.take(), scene)
+                next_log = (math.floor((snap["t"] + 0.5 * dt) / log_dt) + 1) * log_dt
               self._log_events(log, new)
             if progress is not None:
               now = time.perf_counter()
@@ -563,12 +603,15 @@ class Simulation:
         if log:
           self._log_final_state(log, scene, seq.phase)
       wall = time.perf_counter() - wall0
+      if m.opt.timestep != dt:  # adaptive step: the summary's mortar force is the fine step's
+        self._set_step(dt)
       last_event = seq.events[-1:] if status != "complete" else []
       ends = list(self.contacts.finish(snap.get("t", d.time)))  # an episode open at the end
       seq.events.extend(ends)
       summary = build_summary(self, steps=steps, wall_s=wall, status=status)
       summary["run_id"] = run_id
       summary["force_model"] = self.force_model
+      summary["stepping"] = schedule.summary()
       if error is not None:
         summary["error"] = error
       if files:
@@ -584,6 +627,48 @@ class Simulation:
       raise raise_after
     return summary
 
+  def _set_step(self, h: float) -> None:
+    """Sets the step (s) of the coming steps: the model's and the risers' (aero/riser.py uses
+    it to integrate a viscous ripstitch tear). runner/stepping.py chooses it."""
+    self.m.opt.timestep = h
+    for r in self.risers:
+      r.step = h
+
+  def _cluster_step(self, snap: dict) -> None:
+    """After each step of a system with a cluster: the spread / clearance measurements of its
+    step-start snapshot, and the collision spheres sized for the next step (runner/cluster.py;
+    the contact work is read in the force callback, ForceModel._contact_work)."""
+    self.cluster.offer(snap)
+    self._size_hulls(snap)
+
+  def cluster_terminal(self, ids: list[int], alphas: list[float]) -> dict:
+    """The analytic terminal speed of a spread cluster at the final state (runner/cluster.py):
+    V = sqrt(2 W / (rho sum S C_v(alpha_i))), with each canopy's settled angle of attack, and
+    the unspread value with C_T(0) S; W the weight of what hangs from the vehicle."""
+    from chutedyn.runner.cluster import vertical_drag_coefficient
+    snap = self.forces.snap
+    h = snap["spv"]["pos"][2]
+    rho = self.atmosphere.density(h)
+    on, mass = self.connected()
+    g = -self.m.opt.gravity[2]
+    others = [i for i in on if i not in ids]
+    cds_other = sum(self.runs[i].state.stage_b.drag_area for i in others)
+    if self.vehicle is not None and self.case.switches.spv_aero:
+      cds_other += self.vehicle.c_t(0.0, snap["spv"]["mach"]) * self.vehicle.reference_area
+    spread = cds_other + sum(self.runs[i].state.stage_b.reference_area
+                             * vertical_drag_coefficient(self.runs[i].state.stage_b, a)
+                             for i, a in zip(ids, alphas))
+    straight = cds_other + sum(self.runs[i].state.stage_b.drag_area for i in ids)
+    v = snap["spv"]["vel"]
+    out = {"vertical_drag_area_m2": spread, "drag_area_unspread_m2": straight,
+           "descent_rate_m_s": -v[2],
+           "terminal_speed_m_s": math.sqrt(2 * mass * g / (rho * spread)) if spread > 0 else None,
+           "terminal_speed_unspread_m_s": (math.sqrt(2 * mass * g / (rho * straight))
+                                           if straight > 0 else None)}
+    if out["terminal_speed_m_s"]:
+      out["descent_vs_terminal"] = -v[2] / out["terminal_speed_m_s"] - 1.0
+    return out
+
   def _size_hulls(self, snap: dict) -> None:
     """Cluster spread by contact: each canopy's collision sphere follows its inflated radius
     R = R_full sqrt(CdS / CdS_full) (the apparent-mass size law, aero/apparent_mass.py)."""
@@ -594,10 +679,18 @@ class Simulation:
       r = max(0.05, r_full * math.sqrt(min(cds, 2.0 * cds_full) / cds_full))
       m.geom_size[g, 0] = r
       m.geom_rbound[g] = r
+      # MuJoCo's broad phase culls by the geom's local bounding box (and the body's BVH node
+      # built from it), not by rbound alone: both must grow with the sphere, or canopies pass
+      # into each other until the compile-time boxes overlap and then part violently
+      m.geom_aabb[g, 3:6] = r
+      node = self._hull_nodes.get(g)
+      if node is not None:
+        m.bvh_aabb[node, 3:6] = r
 
   def _open_log(self, files: RunFiles, run_id: str) -> McapLog:
     c = self.case
-    log = McapLog(files.open_log(), f"chutedyn {chutedyn.__version__}; mujoco {mujoco.__version__}")
+    log = McapLog(files.open_log(), f"chutedyn {chutedyn.__version__}; mujoco {mujoco.__version__}",
+                  extra_topics=canopy_topics(r.name for r in self.runs[1:]))
     for path, text in c.sources:
       log.attach(Path(path).name, "application/toml", text.encode())
     log.attach("model.xml", "application/xml", self.xml.encode())
@@ -608,6 +701,58 @@ class Simulation:
                               "world_frame": "x down-range, y left, z up",
                               "full_cds_m2": repr(self.runs[0].stages[-1].drag_area)})
     return log
+
+  def _scene_builder(self) -> SceneBuilder:
+    """/scene: every canopy drawn at its own current size, every riser (runner/scene.py)."""
+    later = range(1, len(self.runs))
+    return SceneBuilder(
+        self.m, self.runs[0].stages[-1].drag_area,
+        canopies=[(self._canopy_bodies[i].prefix, i, self.runs[i].stages[-1].drag_area)
+                  for i in later],
+        risers=[(self._riser_paths[i].tendon, self._riser_paths[i].anchor_site,
+                 self._riser_paths[i].confluence_site, i) for i in later])
+
+  def _log_later_canopies(self, log: McapLog, snap: dict, held: dict) -> None:
+    """/NAME/state, /NAME/aero, /NAME/riser and the /tf frame of every canopy after the first,
+    and the /tf frame of each part (runner/mcaplog.py canopy_topics)."""
+    t = snap["t"]
+    q = snap["mj_qpos"]
+    R3 = snap["spv"]["R"]
+    aft = (-R3[2], -R3[5], -R3[8])
+    poses = self._poses
+    for i in range(1, len(self.runs)):
+      c = snap["canopies"][i]
+      name = self.runs[i].name
+      pos, quat, vel = c["pos"], c["quat"], c["vel"]
+      log.write(f"/{name}/state", t, {
+          "t_s": t, "frame": "world: x down-range, y left, z up",
+          "position_m": pos, "quaternion_wxyz": quat, "velocity_m_s": vel,
+          "angular_velocity_body_rad_s": c["omega"], "altitude_m": pos[2],
+          "speed_m_s": math.sqrt(vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2)})
+      log.frame(t, self._canopy_bodies[i].body, pos, quat)
+      ma = c["apparent_mass"]
+      log.write(f"/{name}/aero", t, {
+          "t_s": t, "alpha_deg": math.degrees(c["alpha"]), "q_Pa": c["q"], "mach": c["mach"],
+          "density_kg_m3": c["rho"], "airspeed_m_s": c["speed"],
+          "force_world_N": c["force_world"], "moment_body_N_m": c["moment_body"],
+          "cds_m2": c["cds"], "inflation_weight": c["blend"],
+          "apparent_mass_kg": [ma[1], ma[1], ma[0]],
+          "apparent_inertia_kg_m2": [ma[3], ma[3], ma[2]]})
+      rp = self._riser_paths[i]
+      r = poses.site(rp.confluence_site, q) - poses.site(rp.anchor_site, q)
+      n = float(np.linalg.norm(r))
+      cosang = float(r @ np.asarray(aft)) / n if n > 0 else 1.0
+      tmax, tmax_t = held["canopy_tension"].get(i, (c["tension"], t))
+      log.write(f"/{name}/riser", t, {
+          "t_s": t, "length_m": c["length"], "unstretched_length_m": c["unstretched"],
+          "tension_N": c["tension"], "tension_max_N": tmax, "tension_max_t_s": tmax_t,
+          "elastic_N": c["elastic"], "damping_N": c["damping"], "rate_m_s": c["rate"],
+          "angle_to_spv_axis_deg": math.degrees(math.acos(max(-1.0, min(1.0, cosang)))),
+          "ties_broken": c["ties_broken"], "ripstitch_torn_m": c["torn"],
+          "stored_energy_J": c["riser_stored"]})
+    for pb in self._part_bodies:
+      pos, quat = poses.body(pb.name, q)
+      log.frame(t, pb.name, pos, quat)
 
   def _log_events(self, log: McapLog, events: list) -> None:
     """Events on /events (chutedyn's fields) and /log (foxglove.Log), in time order."""
@@ -696,6 +841,8 @@ class Simulation:
                             "attach_force_N": tn, "attach_force_max_N": held["tension"][0],
                             "attach_force_max_t_s": held["tension"][1]})
     log.write("/state", t, {"t_s": t, "qpos": snap["mj_qpos"], "qvel": snap["mj_qvel"]})
+    if len(self.runs) > 1 or self._part_bodies:
+      self._log_later_canopies(log, snap, held)
     if scene is not None:
       log.write("/scene", t, scene.update(t, snap))
     log.tick(t)

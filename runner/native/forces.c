@@ -23,9 +23,9 @@
 #define CD_NC 8        /* canopies */
 #define CD_NODES 64    /* stage nodes (plain stages and frozen blends), all canopies */
 #define CD_NEV 8       /* riser events per canopy per step */
-#define CD_NW 7        /* work integrals */
+#define CD_NW 8        /* work integrals (the last, contact, is the Python model's only) */
 
-enum { W_DRAG, W_RISER, W_RISER_DAMPING, W_RIPSTITCH, W_AM_FLUX, W_ROT_SPV, W_ROT_PAR };
+enum { W_DRAG, W_RISER, W_RISER_DAMPING, W_RIPSTITCH, W_AM_FLUX, W_ROT_SPV, W_ROT_PAR, W_CONTACT };
 enum { EV_BREAK_TIE = 1, EV_RIP_START = 2, EV_RIP_END = 3 };
 enum { CAP_NONE = 0, CAP_TIE = 1, CAP_RIP = 2 };
 
@@ -787,7 +787,12 @@ typedef struct {
    * (sd_bytes), then the peak-hold taken at it (4 doubles: tension max, its time, contact
    * normal force max, its time); the hold restarts at -inf after each */
   unsigned char *samples;
-  int sample_cap, n_samples, sd_bytes, pad3;
+  int sample_cap, n_samples, sd_bytes, logging;
+  /* the log's clock (runner/simulate.py): a sample when t >= next_log - half_dt, then
+   * next_log = (floor((t + half_dt) / log_dt) + 1) log_dt; each later canopy's riser
+   * tension held since the last sample (runner/peakhold.py canopy_tension) */
+  double next_log, half_dt, log_dt;
+  double hold_c[CD_NC], hold_c_t[CD_NC];
 } cd_loop;
 
 static int diverged(const mjModel *m, const mjData *d) {
@@ -883,6 +888,10 @@ static void book_quiet(const cd_ctx *c, cd_loop *lp) {
   double tn = c->c[0].tension;
   if (tn > lp->hold_tension) { lp->hold_tension = tn; lp->hold_tension_t = t; }
   if (0.0 > lp->hold_contact) { lp->hold_contact = 0.0; lp->hold_contact_t = t; }
+  for (int i = 1; i < c->nc; i++) {
+    double v = c->c[i].tension;
+    if (v > lp->hold_c[i]) { lp->hold_c[i] = v; lp->hold_c_t[i] = t; }
+  }
   lp->has_prev = 1;
   lp->prev_t = t;
   for (int i = 0; i < c->nc; i++) {
@@ -906,15 +915,21 @@ int cd_run(cd_ctx *c, const mjModel *m, mjData *d, cd_loop *lp) {
     lp->steps_done++;
     if (needs_python(c, lp, m, d, steps)) { lp->reason = RET_PYTHON; return RET_PYTHON; }
     book_quiet(c, lp);
-    if (lp->log_every > 0 && (steps - 1) % lp->log_every == 0) {
+    double ts = c->snap_time;
+    if (lp->logging && ts >= lp->next_log - lp->half_dt) {
       if (!lp->samples) { lp->reason = RET_PYTHON; return RET_PYTHON; }  /* not reached */
-      size_t rec = sizeof(cd_ctx) + (size_t)lp->sd_bytes + 4 * sizeof(double);
+      size_t nh = 4 + 2 * CD_NC;
+      size_t rec = sizeof(cd_ctx) + (size_t)lp->sd_bytes + nh * sizeof(double);
       unsigned char *r = lp->samples + rec * (size_t)lp->n_samples;
       memcpy(r, c, sizeof(cd_ctx));
       memcpy(r + sizeof(cd_ctx), c->s_qpos, (size_t)lp->sd_bytes);  /* one block, see native.py */
-      double held[4] = {lp->hold_tension, lp->hold_tension_t, lp->hold_contact, lp->hold_contact_t};
+      double held[4 + 2 * CD_NC] = {lp->hold_tension, lp->hold_tension_t, lp->hold_contact,
+                                    lp->hold_contact_t};
+      for (int i = 0; i < CD_NC; i++) { held[4 + i] = lp->hold_c[i]; held[4 + CD_NC + i] = lp->hold_c_t[i]; }
       memcpy(r + sizeof(cd_ctx) + lp->sd_bytes, held, sizeof(held));
       lp->hold_tension = lp->hold_contact = -INFINITY;
+      for (int i = 0; i < CD_NC; i++) lp->hold_c[i] = -INFINITY;
+      lp->next_log = (floor((ts + lp->half_dt) / lp->log_dt) + 1.0) * lp->log_dt;
       lp->n_samples++;
       if (lp->n_samples >= lp->sample_cap) break;
     }
