@@ -322,3 +322,18 @@ def test_build_cache_is_keyed(monkeypatch, tmp_path):
   assert lib.cd_sizeof_ctx() == ctypes.sizeof(native._Ctx)
   monkeypatch.setattr(native, "CFLAGS", native.CFLAGS + ["-DCHUTEDYN_TEST"])
   assert native.library_path() != path
+
+
+def test_adaptive_step_agrees(tmp_path_factory):
+  """With the adaptive step (run.settled_timestep = 2 ms, runner/stepping.py) the native
+  callback reads m.opt.timestep at each call and the riser's relaxation step at each step:
+  the nominal case to 8 s (the disreef and the full opening in it) agrees with the reference
+  within 1e-9, logs included. (The compiled loop runs at the fixed step only: here every step
+  returns to Python.)"""
+  runs = _pair("queen_match/nominal", {"run.settled_timestep": "2 ms", "run.end_time": "8 s"},
+               tmp_path_factory, "adaptive")
+  (sp, _, lp), (sn, _, ln) = runs["python"], runs["native"]
+  assert sn["stepping"]["settled_steps"] > 0 and sp["stepping"] == sn["stepping"]
+  assert not compare(sp, sn, 1e-9)["bad"]
+  for topic in lp.messages:
+    assert not compare(lp.messages[topic], ln.messages[topic], 1e-9, topic)["bad"]
