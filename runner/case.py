@@ -80,6 +80,13 @@ SCHEMA = Section({
         "integrator": Choice(default="RK4", options=("RK4", "implicitfast", "Euler")),
         "log_rate": Quantity(dim=RATE, default="200 Hz", gt=0.0, ge=1e-3),  # >= one sample per 1000 s
         "end_time": QuantityOrOff(dim=T, default=False, gt=0.0),
+        "force_model": Choice(default="native", options=("native", "python"),
+                              doc="\"native\": the compiled force callback (runner/native/"
+                              "forces.c, docs/native.md); \"python\": the reference "
+                              "implementation (runner/forces.py), same results to rounding"),
+        "native_loop": Flag(default=True, doc="with the native force model, step the quiet "
+                            "stretches (no event, log sample or warning due) in compiled code "
+                            "(docs/native.md); false: every step returns to Python"),
         # adaptive step by phase (runner/stepping.py): false keeps the fixed step, bit for bit
         "settled_timestep": QuantityOrOff(
             dim=T, default=False, gt=0.0, le=0.05,

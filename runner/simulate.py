@@ -14,6 +14,7 @@ import os
 import time
 import traceback
 import uuid
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -193,9 +194,15 @@ class Simulation:
     self.canopy = runs[0].state
     self.riser = self.risers[0]
     self.mortar = self.mortars[0]
-    self.forces = ForceModel(m, atmosphere=self.atmosphere, vehicle=self.vehicle, slots=slots,
-                             parachute_aero=c.switches.parachute_aero,
-                             spv_aero=c.switches.spv_aero)
+    model_class = self._force_model_class(
+        c.run.force_model, len(slots),
+        any(cb.collision_radius is not None for cb in self._canopy_bodies))
+    self.forces = model_class(m, atmosphere=self.atmosphere, vehicle=self.vehicle, slots=slots,
+                              parachute_aero=c.switches.parachute_aero,
+                              spv_aero=c.switches.spv_aero)
+    #: the force model that runs ("native" or "python"; "python" when native was asked for
+    #: but cannot be built here: `force_model_note` says why)
+    self.force_model = "native" if getattr(self.forces, "native", False) else "python"
     for i, (inst, decl, _, _) in enumerate(self._instances):
       # nothing acts on a stowed pack until it is deployed; a pack deployed at t = 0 (in its
       # mortar tube) has its riser and apparent mass from the start, as before issue 11
@@ -238,6 +245,29 @@ class Simulation:
     self._ran = False
 
   # --- layout ----------------------------------------------------------------------------------
+  force_model_note: str | None = None
+
+  def _force_model_class(self, name: str, canopies: int, cluster_contact: bool = False):
+    """ForceModel ("python", runner/forces.py) or NativeForceModel ("native",
+    runner/native.py); without a C compiler, with more canopies than its context holds, or
+    with a cluster spread by contact (whose contact work, ForceModel._contact_work, only the
+    Python model computes), the native one falls back to Python, saying so."""
+    if name == "python":
+      return ForceModel
+    from chutedyn.runner import native
+    why = None
+    if not native.available():
+      why = native.unavailable_reason()
+    elif canopies > native.NC:
+      why = f"the native force model holds at most {native.NC} canopies, this system has {canopies}"
+    elif cluster_contact:
+      why = "a cluster spread by contact: its contact work is computed by the Python model only"
+    if why is not None:
+      self.force_model_note = f"run.force_model = \"native\" falls back to \"python\": {why}"
+      warnings.warn(self.force_model_note, RuntimeWarning, stacklevel=3)
+      return ForceModel
+    return native.NativeForceModel
+
   def _anchor_mass(self, spec) -> float:
     att = spec.riser.attach
     if att.endswith(".apex"):
@@ -462,6 +492,14 @@ class Simulation:
     log = self._open_log(files, run_id) if files else None
     scene = self._scene_builder() if log else None
     hold = PeakHold()
+    native_check = getattr(fm, "check_error", None)
+    fast = None
+    if native_check is not None and c.run.native_loop:
+      from chutedyn.runner.native import NativeLoop
+      def log_sample(snap: dict, held: dict) -> None:  # a quiet step's logged sample
+        self._log_state(log, snap, seq.phase, held, scene)
+      fast = NativeLoop(self, hold if log else None, log_every if log else 0,
+                        log_sample if log else None)
     start_events = seq.start(None)  # the events due at t = 0 (the first mortar fire)
     if log:
       self._log_events(log, start_events)
@@ -477,20 +515,47 @@ class Simulation:
           while not seq.done:
             if stop.requested:
               raise KeyboardInterrupt(stop.requested)
-            fm.capture = True
-            h = schedule.step(snap or None, d.time)  # adaptive step (runner/stepping.py)
-            if h != m.opt.timestep:                  # adaptive step
-              self._set_step(h)                      # adaptive step
-            for i, (s0, n, force) in self._stroke.items():  # s0, n in fine steps
-              fm.mortar_force[i] = force if s0 <= fine_steps < s0 + n else 0.0
+            # the compiled loop takes the quiet steps (runner/native.py NativeLoop) and hands
+            # back the first step whose boundary work below needs Python; it runs only at the
+            # fixed step (schedule.fixed), so each of its steps is one fine step
+            handed = None
+            if fast is not None:
+              fast.next_log = next_log
+              handed = fast.run(fine_steps)
+            if handed is not None:
+              k = fast.steps_done
+              steps += k
+              fine_steps += k
+              schedule.fine_steps += k  # what schedule.step counts at the fixed step
+              self._steps = fine_steps
+              next_log = fast.next_log
+              h = dt
+              if not handed:
+                if progress is not None:
+                  now = time.perf_counter()
+                  if now - last_progress > 0.5:
+                    progress(d.time, t_end, seq.phase)
+                    last_progress = now
+                continue
+            else:
+              fm.capture = True
+              h = schedule.step(snap or None, d.time)  # adaptive step (runner/stepping.py)
+              if h != m.opt.timestep:                  # adaptive step
+                self._set_step(h)                      # adaptive step
+              for i, (s0, n, force) in self._stroke.items():  # s0, n in fine steps
+                fm.mortar_force[i] = force if s0 <= fine_steps < s0 + n else 0.0
             try:
-              mujoco.mj_step(m, d)
+              if handed is None:
+                mujoco.mj_step(m, d)
+              if native_check is not None:
+                native_check()
             except OutsideAtmosphere as err:  # the state left any physical range
               raise Diverged(f"simulation diverged at t = {d.time:.4f} s in phase "
                              f"'{seq.phase}': {err}", d.time, seq.phase, snap) from err
-            steps += 1
-            fine_steps += int(round(h / dt))  # adaptive step: the time taken, in fine steps
-            self._steps = fine_steps
+            if handed is None:
+              steps += 1
+              fine_steps += int(round(h / dt))  # adaptive step: the time taken, in fine steps
+              self._steps = fine_steps
             snap = fm.snap
             if self.cluster is not None:  # clusters only (runner/cluster.py)
               self._cluster_step(snap)
@@ -545,6 +610,7 @@ class Simulation:
       seq.events.extend(ends)
       summary = build_summary(self, steps=steps, wall_s=wall, status=status)
       summary["run_id"] = run_id
+      summary["force_model"] = self.force_model
       summary["stepping"] = schedule.summary()
       if error is not None:
         summary["error"] = error
