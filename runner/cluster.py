@@ -61,11 +61,12 @@ def contact_power(d) -> float:
   n = d.nefc
   if n == 0 or d.ncon == 0:
     return 0.0
-  typ = d.efc_type[:n]
-  mask = np.isin(typ, _CONTACT_ROWS)
-  if not mask.any():
-    return 0.0
-  return float(np.dot(d.efc_force[:n][mask], d.efc_vel[:n][mask]))
+  acc = 0.0  # summed in row order, as runner/native/forces.c does (bit-equal models)
+  for ty, f, v in zip(d.efc_type[:n].tolist(), d.efc_force[:n].tolist(),
+                      d.efc_vel[:n].tolist()):
+    if ty in _CONTACT_ROWS:
+      acc += f * v
+  return acc
 
 
 def vertical_drag_coefficient(stage, alpha: float) -> float:

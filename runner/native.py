@@ -122,7 +122,8 @@ class _Ctx(ctypes.Structure):
        ("snap_time", _c_double)] + \
       [(n, _p) for n in ("s_qpos", "s_qvel", "s_xpos", "s_xquat", "s_xmat", "s_xipos",
                          "s_site_xpos", "s_wrap_xpos", "s_wrap_obj", "s_ten_wrapadr",
-                         "s_ten_wrapnum")]
+                         "s_ten_wrapnum")] + \
+      [("contact_work_on", _c_int), ("evaluated", _c_int)]
 
 
 # --- build and load --------------------------------------------------------------------------
@@ -262,6 +263,17 @@ class NativeForceModel(ForceModel):
   """
 
   native = True  # Simulation.force_model reads it
+
+  @property
+  def contact_power(self):
+    """A cluster's contact work on (runner/cluster.py contact_power), or None; forces.c
+    computes the same power itself (its contact_power)."""
+    return self._contact_power
+
+  @contact_power.setter
+  def contact_power(self, fn) -> None:
+    self._contact_power = fn
+    self._ctx.contact_work_on = int(fn is not None)
 
   def __init__(self, m, **kw):
     lib = load()

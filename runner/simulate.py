@@ -250,8 +250,7 @@ class Simulation:
   def _force_model_class(self, name: str, canopies: int, cluster_contact: bool = False):
     """ForceModel ("python", runner/forces.py) or NativeForceModel ("native",
     runner/native.py); without a C compiler, with more canopies than its context holds, or
-    with a cluster spread by contact (whose contact work, ForceModel._contact_work, only the
-    Python model computes), the native one falls back to Python, saying so."""
+    the native one falls back to Python, saying so."""
     if name == "python":
       return ForceModel
     from chutedyn.runner import native
@@ -260,8 +259,6 @@ class Simulation:
       why = native.unavailable_reason()
     elif canopies > native.NC:
       why = f"the native force model holds at most {native.NC} canopies, this system has {canopies}"
-    elif cluster_contact:
-      why = "a cluster spread by contact: its contact work is computed by the Python model only"
     if why is not None:
       self.force_model_note = f"run.force_model = \"native\" falls back to \"python\": {why}"
       warnings.warn(self.force_model_note, RuntimeWarning, stacklevel=3)

@@ -80,13 +80,20 @@ def _pair(case: str, overrides: dict, tmp_path_factory, name: str, log: bool = T
   return out
 
 
+#: the fixed 0.5 ms step, where the compiled loop takes the quiet steps (the shipped cases'
+#: adaptive step returns every step to Python: test_adaptive_step_agrees)
+FIXED = {"run.timestep": "0.5 ms", "run.settled_timestep": False}
 RUNS = {
-    "nominal": ("queen_match/nominal", {}),
-    "attitude_180": ("queen_match/attitude_180", {}),
-    "full_sequence": ("queen_match/full_sequence", {"run.end_time": "2 s"}),
+    "nominal": ("queen_match/nominal", FIXED),
+    "attitude_180": ("queen_match/attitude_180", FIXED),
+    "full_sequence": ("queen_match/full_sequence", {**FIXED, "run.end_time": "2 s"}),
     # a canopy so light that its snatch window never closes: the compiled loop books the
     # window's rising and falling states itself
-    "light_canopy": ("checks/light_canopy", {"run.end_time": "3 s"}),
+    "light_canopy": ("checks/light_canopy", {**FIXED, "run.end_time": "3 s"}),
+    # three mains spread by contact: the contact work (ForceModel._contact_work, forces.c
+    # contact_power) read at every RK4 stage; contact from 4 s on
+    "cluster": ("examples/cluster_three_mains", {"run.end_time": "12 s",
+                                                 "run.timestep": "2 ms"}),
 }
 
 

@@ -23,7 +23,7 @@
 #define CD_NC 8        /* canopies */
 #define CD_NODES 64    /* stage nodes (plain stages and frozen blends), all canopies */
 #define CD_NEV 8       /* riser events per canopy per step */
-#define CD_NW 8        /* work integrals (the last, contact, is the Python model's only) */
+#define CD_NW 8        /* work integrals (the last: a cluster's contact work) */
 
 enum { W_DRAG, W_RISER, W_RISER_DAMPING, W_RIPSTITCH, W_AM_FLUX, W_ROT_SPV, W_ROT_PAR, W_CONTACT };
 enum { EV_BREAK_TIE = 1, EV_RIP_START = 2, EV_RIP_END = 3 };
@@ -103,6 +103,9 @@ typedef struct {
    * wrap_xpos (nwrap x 6), wrap_obj (nwrap x 2), ten_wrapadr, ten_wrapnum (ntendon) */
   double *s_qpos, *s_qvel, *s_xpos, *s_xquat, *s_xmat, *s_xipos, *s_site_xpos, *s_wrap_xpos;
   int *s_wrap_obj, *s_ten_wrapadr, *s_ten_wrapnum;
+  /* a cluster's contact work (runner/forces.py ForceModel._contact_work): on, and whether a
+   * previous evaluation's contact forces are there to read */
+  int contact_work_on, evaluated;
 } cd_ctx;
 
 /* ---- CPython 3.11 math.hypot(x, y) (Modules/mathmodule.c vector_norm) ------------------ */
@@ -536,6 +539,21 @@ static void to_world(const double *R, const double *f, double *o) {
   o[2] = R[6] * f[0] + R[7] * f[1] + R[8] * f[2];
 }
 
+/* Power (W) of every contact force at the data's last evaluation: runner/cluster.py
+ * contact_power, summed in the same order */
+static double contact_power(const mjData *d) {
+  int n = d->nefc;
+  if (n == 0 || d->ncon == 0) return 0.0;
+  double acc = 0.0;
+  for (int r = 0; r < n; r++) {
+    int ty = d->efc_type[r];
+    if (ty == mjCNSTR_CONTACT_FRICTIONLESS || ty == mjCNSTR_CONTACT_PYRAMIDAL ||
+        ty == mjCNSTR_CONTACT_ELLIPTIC)
+      acc += d->efc_force[r] * d->efc_vel[r];
+  }
+  return acc;
+}
+
 void cd_evaluate(cd_ctx *c, const mjModel *m, mjData *d) {
   double t = d->time;
   const mjtNum *qv = d->qvel;
@@ -543,6 +561,14 @@ void cd_evaluate(cd_ctx *c, const mjModel *m, mjData *d) {
   int so = c->spv_dof;
   int first = c->first;
   double *ws = c->work_step;
+  if (c->contact_work_on) {  /* ForceModel._contact_work: the previous evaluation's contacts */
+    if (c->evaluated) {
+      int k = first ? c->nweights - 1
+                    : (c->stage - 1 < c->nweights - 1 ? c->stage - 1 : c->nweights - 1);
+      ws[W_CONTACT] = ws[W_CONTACT] - c->weights[k] * m->opt.timestep * contact_power(d);
+    }
+    c->evaluated = 1;
+  }
   if (first) {
     c->snap_time = d->time;
     if (c->s_qpos) {
