@@ -734,7 +734,18 @@ class _Loop(ctypes.Structure):
               ("samples", _p), ("sample_cap", _c_int), ("n_samples", _c_int),
               ("sd_bytes", _c_int), ("logging", _c_int),
               ("next_log", _c_double), ("half_dt", _c_double), ("log_dt", _c_double),
-              ("hold_c", _c_double * NC), ("hold_c_t", _c_double * NC)]
+              ("hold_c", _c_double * NC), ("hold_c_t", _c_double * NC),
+              ("sched_on", _c_int), ("sched_has_prev", _c_int), ("sched_n", _c_int),
+              ("sched_n_times", _c_int), ("sched_n_levels", _c_int), ("pad3", _c_int),
+              ("sched_order", _c_int * NC), ("sched_phase", _c_int * NC),
+              ("sched_skip", _c_int * NC), ("sched_snatch", _c_int * NC),
+              ("sched_level_kind", _c_int * 9), ("pad4", _c_int),
+              ("sched_level", _c_double * 9), ("sched_times", _c_double * 33),
+              ("sched_h", _c_double), ("sched_fine", _c_double), ("sched_settled", _c_double),
+              ("sched_settle_after", _c_double), ("sched_last_event", _c_double),
+              ("sched_slack_t", _c_double * NC), ("sched_prev_t", _c_double),
+              ("sched_prev_x", _c_double * 3), ("sched_settled_time", _c_double),
+              ("sched_fine_steps", _c_int), ("sched_settled_steps", _c_int)]
 
 
 _LEVELS = {"altitude_below": 0, "speed_below": 1, "dynamic_pressure_below": 2}
@@ -796,9 +807,6 @@ class NativeLoop:
     seq, mon = sim.sequence, sim.monitor
     if sim._hulls or getattr(sim, "cluster", None) is not None or seq.done \
         or sim.contacts.active:
-      return False
-    schedule = getattr(sim, "schedule", None)
-    if schedule is not None and not schedule.fixed:  # the adaptive step decides every step
       return False
     for s0, n, _ in sim._stroke.values():
       if steps < s0 + n:
@@ -904,7 +912,82 @@ class NativeLoop:
     dt = sim.case.run.timestep  # runner/simulate.py's dt: the fine step
     lp.next_log, lp.half_dt, lp.log_dt = self.next_log, 0.5 * dt, self.log_every * dt
     lp.steps = steps
+    schedule = getattr(sim, "schedule", None)
+    lp.sched_on = 0
+    if schedule is not None and not schedule.fixed:
+      return self._setup_schedule(schedule)
     return True
+
+  def _setup_schedule(self, schedule) -> bool:
+    """The adaptive step's conditions for the chunk (runner/stepping.py StepSchedule, ported
+    in forces.c sched_decide): what can change only at a boundary Python takes (phases, the
+    triggers still to fire, the latest event) is set here; the loop runs at the step Python
+    decided for its first step (m.opt.timestep) and returns when the schedule would decide
+    another one."""
+    sim, lp = self.sim, self.lp
+    seq = sim.sequence
+    from chutedyn.runner.stepping import _UNSETTLED_PHASES
+    lp.sched_on = 1
+    lp.sched_h = sim.m.opt.timestep
+    lp.sched_fine, lp.sched_settled = schedule.fine, schedule.settled
+    lp.sched_settle_after, lp.sched_last_event = schedule.settle_after, schedule.last_event_t
+    if len(seq.canopies) > NC:
+      return False
+    lp.sched_n = len(seq.canopies)
+    for k, c in enumerate(seq.canopies):
+      i = c.index
+      lp.sched_order[k] = i
+      lp.sched_phase[i] = int(c.phase in _UNSETTLED_PHASES or c.phase.endswith("_inflation"))
+      lp.sched_skip[i] = int(c.phase in ("released", "stowed"))
+      lp.sched_snatch[i] = int(c.snatch != "closed")
+      lp.sched_slack_t[i] = schedule._slack_t.get(i, -math.inf)
+    times = [] if seq.end_time is None else [seq.end_time]
+    levels = [(0, 0.0)]  # ground impact
+    for trig in seq.triggers:
+      if trig.done:
+        continue
+      e, k = trig.spec, trig.kind
+      if k == "at":
+        times.append(e.at)
+      elif k == "after":
+        t0 = seq.fired.get(e.after)
+        if t0 is not None:
+          times.append(t0 + e.delay)
+      elif k in _LEVELS:
+        levels.append((_LEVELS[k], getattr(e, k)))
+    if len(times) > 33 or len(levels) > 9:
+      return False
+    lp.sched_n_times = len(times)
+    for k, t in enumerate(times):
+      lp.sched_times[k] = t
+    lp.sched_n_levels = len(levels)
+    for k, (kind, level) in enumerate(levels):
+      lp.sched_level_kind[k], lp.sched_level[k] = kind, level
+    prev = schedule._prev
+    lp.sched_has_prev = int(prev is not None)
+    if prev is not None:
+      from chutedyn.runner.triggers import _value
+      lp.sched_prev_t = prev["t"]
+      for k, kind in enumerate(_LEVELS):
+        lp.sched_prev_x[k] = _value(kind, prev)
+    lp.sched_fine_steps = lp.sched_settled_steps = 0
+    lp.sched_settled_time = schedule.settled_time
+    return True
+
+  def _book_schedule(self) -> None:
+    """Writes the decisions the loop took into the StepSchedule, as its `step` would have."""
+    lp, schedule = self.lp, self.sim.schedule
+    schedule.fine_steps += lp.sched_fine_steps
+    schedule.settled_steps += lp.sched_settled_steps
+    schedule.settled_time = lp.sched_settled_time
+    for k in range(lp.sched_n):
+      i = lp.sched_order[k]
+      if lp.sched_slack_t[i] > -math.inf:
+        schedule._slack_t[i] = lp.sched_slack_t[i]
+    if lp.sched_fine_steps + lp.sched_settled_steps:
+      x = list(lp.sched_prev_x)  # the snapshot of the last decision, as _value reads it
+      schedule._prev = {"t": lp.sched_prev_t,
+                        "spv": {"pos": [math.nan, math.nan, x[0]], "speed": x[1], "q": x[2]}}
 
   def run(self, steps: int, max_steps: int | None = None) -> bool | None:
     """Takes up to max_steps steps from step count `steps`. Returns None when Python must take
@@ -920,6 +1003,8 @@ class NativeLoop:
     self.lib.cd_run(fm._ctx_ptr, self.m_ptr, self.d_ptr, self._lp_ptr)
     self.steps_done = lp.steps_done
     self._book()
+    if lp.sched_on:
+      self._book_schedule()
     self.next_log = lp.next_log
     n = len(fm.slots)
     if lp.n_samples:

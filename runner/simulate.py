@@ -513,28 +513,40 @@ class Simulation:
             if stop.requested:
               raise KeyboardInterrupt(stop.requested)
             # the compiled loop takes the quiet steps (runner/native.py NativeLoop) and hands
-            # back the first step whose boundary work below needs Python; it runs only at the
-            # fixed step (schedule.fixed), so each of its steps is one fine step
+            # back the first step whose boundary work below needs Python. At the adaptive step
+            # Python decides the first step's size here and the loop takes the steps after it
+            # while the schedule's decision (ported to C) is that same size
             handed = None
+            adaptive = not schedule.fixed
             if fast is not None:
+              if adaptive:
+                fm.capture = True
+                h = schedule.step(snap or None, d.time)  # adaptive step (runner/stepping.py)
+                if h != m.opt.timestep:
+                  self._set_step(h)
+                for i, (s0, n, force) in self._stroke.items():  # s0, n in fine steps
+                  fm.mortar_force[i] = force if s0 <= fine_steps < s0 + n else 0.0
               fast.next_log = next_log
               handed = fast.run(fine_steps)
             if handed is not None:
               k = fast.steps_done
               steps += k
-              fine_steps += k
-              schedule.fine_steps += k  # what schedule.step counts at the fixed step
+              fine_steps += k * (int(round(h / dt)) if adaptive else 1)
+              if not adaptive:
+                schedule.fine_steps += k  # what schedule.step counts at the fixed step
+                h = dt
               self._steps = fine_steps
               next_log = fast.next_log
-              h = dt
               if not handed:
+                if adaptive:  # the next step's size is decided on this step's snapshot
+                  snap = fm.snap = fm._build_snap()
                 if progress is not None:
                   now = time.perf_counter()
                   if now - last_progress > 0.5:
                     progress(d.time, t_end, seq.phase)
                     last_progress = now
                 continue
-            else:
+            elif not (fast is not None and adaptive):  # else decided above
               fm.capture = True
               h = schedule.step(snap or None, d.time)  # adaptive step (runner/stepping.py)
               if h != m.opt.timestep:                  # adaptive step

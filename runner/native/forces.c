@@ -819,6 +819,23 @@ typedef struct {
    * tension held since the last sample (runner/peakhold.py canopy_tension) */
   double next_log, half_dt, log_dt;
   double hold_c[CD_NC], hold_c_t[CD_NC];
+  /* the adaptive step (runner/stepping.py StepSchedule, sched_on): the chunk runs at one step
+   * (sched_h, decided by Python for its first step); after each quiet step the loop makes the
+   * schedule's decision for the next one (sched_decide, a port of StepSchedule._unsettled and
+   * _constrained) and returns, the decision not taken, when it is another step. What can
+   * change only at an event or at a boundary Python takes is set by Python for the chunk: per
+   * canopy (in the sequence's order sched_order) sched_phase (a mortar, bag or inflation phase:
+   * the fine step), sched_skip (released or stowed), sched_snatch (an untracked canopy's
+   * window open); the time triggers and levels of _event_ahead; the latest event's time */
+  int sched_on, sched_has_prev, sched_n, sched_n_times, sched_n_levels, pad3;
+  int sched_order[CD_NC], sched_phase[CD_NC], sched_skip[CD_NC], sched_snatch[CD_NC];
+  int sched_level_kind[9], pad4;
+  double sched_level[9], sched_times[33];
+  double sched_h, sched_fine, sched_settled, sched_settle_after, sched_last_event;
+  /* in/out: StepSchedule._slack_t (-inf: none), _prev's t and its altitude, speed and q,
+   * and the counts of the decisions the loop took */
+  double sched_slack_t[CD_NC], sched_prev_t, sched_prev_x[3], sched_settled_time;
+  int sched_fine_steps, sched_settled_steps;
 } cd_loop;
 
 static int diverged(const mjModel *m, const mjData *d) {
@@ -929,6 +946,74 @@ static void book_quiet(const cd_ctx *c, cd_loop *lp) {
   for (int k = 0; k < CD_NW; k++) lp->last_work[k] = c->work[k];
 }
 
+/* the SPV's altitude, speed and dynamic pressure of the last step-start call (kind 0, 1, 2:
+ * runner/triggers.py _value) */
+static double xs_of(const cd_ctx *c, const cd_loop *lp, int kind) {
+  return kind == 0 ? c->s_xpos[3 * lp->spv_body + 2] : kind == 1 ? c->spv_speed : c->spv_q;
+}
+
+/* runner/stepping.py StepSchedule.step's step (s) for the step that starts at d->time, from
+ * the snapshot of the step just taken (the context's captured values), condition by condition
+ * in the same order and with the same float expressions (LOOKAHEAD_STEPS = 2, OMEGA_DT_SETTLED
+ * = 0.05). Its one side effect, StepSchedule._slack_t, sets a canopy's value to t, which the
+ * Python schedule sets to the same t when it takes the decision itself. */
+static double sched_decide(const cd_ctx *c, cd_loop *lp, const mjModel *m, const mjData *d) {
+  const double t = d->time, fine = lp->sched_fine, big = lp->sched_settled;
+  for (int k = 0; k < lp->sched_n; k++) {
+    int i = lp->sched_order[k];
+    if (lp->sched_phase[i]) return fine;
+    if (lp->sched_skip[i]) continue;
+    const canopy_t *cp = &c->c[i];
+    if (cp->fill.present) {
+      double w, wdot;
+      filling_weight(&cp->fill, t, &w, &wdot);
+      if (w != 1.0 || wdot != 0.0) return fine;               /* "filling" */
+    }
+    if (lp->track[i] ? lp->snatch[i] != 0 : lp->sched_snatch[i]) return fine;  /* "snatch" */
+    if (!c->riser_on[i]) continue;
+    if (cp->tension <= 0.0) {
+      lp->sched_slack_t[i] = t;
+      double unstretched = cp->riser.length - cp->riser.stowed + cp->riser.torn;
+      double gap = unstretched - cp->ten_length;
+      if (gap <= pmax(cp->ten_rate, 0.0) * 2.0 * big) return fine;       /* "slack" */
+    } else if (t < lp->sched_slack_t[i] + lp->sched_settle_after - 1e-9) {
+      return fine;                                                         /* "snap" */
+    }
+  }
+  if (t < lp->sched_last_event + lp->sched_settle_after - 1e-9) return fine;  /* recent_event */
+  double horizon = t + big + fine;                                            /* event_ahead */
+  for (int k = 0; k < lp->sched_n_times; k++) if (lp->sched_times[k] - 1e-9 <= horizon) return fine;
+  double reach = 2.0 * big;
+  const double xs[3] = {c->s_xpos[3 * lp->spv_body + 2], c->spv_speed, c->spv_q};
+  for (int k = 0; k < lp->sched_n_levels; k++) {
+    int kind = lp->sched_level_kind[k];
+    double x = xs[kind], level = lp->sched_level[k];
+    if (x <= level) return fine;
+    double rate = 0.0;
+    if (lp->sched_has_prev && c->snap_time > lp->sched_prev_t)
+      rate = (x - lp->sched_prev_x[kind]) / (c->snap_time - lp->sched_prev_t);
+    if (x + pmin(rate, 0.0) * reach <= level) return fine;
+  }
+  for (int b = -1; b < c->nc; b++) {                                          /* rotation */
+    const double *w = c->s_qvel + (b < 0 ? c->spv_dof : c->c[b].dof) + 3;
+    if (sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * big > 0.05) return fine;
+  }
+  double tc = INFINITY;                                                       /* _constrained */
+  for (int k = 0; k < m->neq; k++)
+    if (d->eq_active[k] && m->eq_solref[k * mjNREF] > 0.0) tc = pmin(tc, m->eq_solref[k * mjNREF]);
+  if (d->ncon) {
+    int any = 0; double lo = 0.0;
+    for (int j = 0; j < d->ncon; j++) {
+      double r = d->contact[j].solref[0];
+      if (r > 0.0 && (!any || r < lo)) { lo = r; any = 1; }
+    }
+    if (any) tc = pmin(tc, lo);
+  }
+  if (big <= 0.5 * tc + 1e-12) return big;
+  double f = floor(0.5 * tc / fine + 1e-9);
+  return (f < 1.0 ? 1.0 : f) * fine;
+}
+
 int cd_run(cd_ctx *c, const mjModel *m, mjData *d, cd_loop *lp) {
   int steps = lp->steps;
   lp->steps_done = 0;
@@ -958,6 +1043,15 @@ int cd_run(cd_ctx *c, const mjModel *m, mjData *d, cd_loop *lp) {
       lp->next_log = (floor((ts + lp->half_dt) / lp->log_dt) + 1.0) * lp->log_dt;
       lp->n_samples++;
       if (lp->n_samples >= lp->sample_cap) break;
+    }
+    if (lp->sched_on && n + 1 < lp->max_steps) {  /* the next step's size, as Python decides it */
+      double h = sched_decide(c, lp, m, d);
+      if (h != lp->sched_h) break;  /* another step: Python decides it again and takes it */
+      if (h == lp->sched_fine) lp->sched_fine_steps++;
+      else { lp->sched_settled_steps++; lp->sched_settled_time += h; }
+      lp->sched_has_prev = 1;
+      lp->sched_prev_t = c->snap_time;
+      for (int k = 0; k < 3; k++) lp->sched_prev_x[k] = xs_of(c, lp, k);
     }
   }
   lp->reason = RET_CHUNK;
