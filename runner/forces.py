@@ -202,6 +202,7 @@ class ForceModel:
     #: forces of the data's last evaluation, or None (no cluster contacts: nothing is read)
     self.contact_power = None
     self._evaluated = False
+    self._efc_shape = (0, 0)  # (d.ncon, d.nefc) at the previous call (_contact_work)
     self._work_step = dict(self.work)
     self.atm = atmosphere
     self.vehicle = vehicle
@@ -448,12 +449,19 @@ class ForceModel:
     PREVIOUS evaluation's contact forces (d.efc_force, d.efc_vel of that evaluation) and adds it
     with that stage's integrator weight: the integrator's own quadrature, one evaluation late
     (the last stage of a step is added at the next step's first call, before its snapshot).
-    Kept apart from the force laws above (the native twin needs the same hook)."""
-    if self._evaluated:
+    The previous solution is still in d.efc_force only while the constraint rows are laid out
+    as they were (MuJoCo rebuilds them in its arena at each evaluation, at the same place for
+    the same numbers of contacts and rows): when d.ncon or d.nefc changed since the previous
+    call, the rows hold another layout or uninitialised memory, and that stage is skipped (a
+    contact's first stage, whose previous evaluation had no force on it, loses nothing).
+    Kept apart from the force laws above (the native twin, forces.c, does the same)."""
+    shape = (d.ncon, d.nefc)
+    if self._evaluated and shape == self._efc_shape:
       k = len(self._weights) - 1 if first else min(self._stage - 1, len(self._weights) - 1)
       self._work_step["contact"] = (self._work_step.get("contact", 0.0)
                                     - self._weights[k] * m.opt.timestep * self.contact_power(d))
     self._evaluated = True
+    self._efc_shape = shape
 
   def _bodies(self, d) -> list:
     """[(mass kg, principal inertia (3,) kg m^2, CM height m, world CM velocity (3,) m/s, body

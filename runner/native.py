@@ -123,7 +123,7 @@ class _Ctx(ctypes.Structure):
       [(n, _p) for n in ("s_qpos", "s_qvel", "s_xpos", "s_xquat", "s_xmat", "s_xipos",
                          "s_site_xpos", "s_wrap_xpos", "s_wrap_obj", "s_ten_wrapadr",
                          "s_ten_wrapnum")] + \
-      [("contact_work_on", _c_int), ("evaluated", _c_int)]
+      [(n, _c_int) for n in ("contact_work_on", "evaluated", "prev_ncon", "prev_nefc")]
 
 
 # --- build and load --------------------------------------------------------------------------

@@ -105,7 +105,7 @@ typedef struct {
   int *s_wrap_obj, *s_ten_wrapadr, *s_ten_wrapnum;
   /* a cluster's contact work (runner/forces.py ForceModel._contact_work): on, and whether a
    * previous evaluation's contact forces are there to read */
-  int contact_work_on, evaluated;
+  int contact_work_on, evaluated, prev_ncon, prev_nefc;
 } cd_ctx;
 
 /* ---- CPython 3.11 math.hypot(x, y) (Modules/mathmodule.c vector_norm) ------------------ */
@@ -562,12 +562,14 @@ void cd_evaluate(cd_ctx *c, const mjModel *m, mjData *d) {
   int first = c->first;
   double *ws = c->work_step;
   if (c->contact_work_on) {  /* ForceModel._contact_work: the previous evaluation's contacts */
-    if (c->evaluated) {
+    if (c->evaluated && d->ncon == c->prev_ncon && d->nefc == c->prev_nefc) {
       int k = first ? c->nweights - 1
                     : (c->stage - 1 < c->nweights - 1 ? c->stage - 1 : c->nweights - 1);
       ws[W_CONTACT] = ws[W_CONTACT] - c->weights[k] * m->opt.timestep * contact_power(d);
     }
     c->evaluated = 1;
+    c->prev_ncon = d->ncon;
+    c->prev_nefc = d->nefc;
   }
   if (first) {
     c->snap_time = d->time;
