@@ -3,7 +3,9 @@
 Run: python benchmarks/bench_nominal.py [--repeat N] [--models native,python]
 
 Prints, for each force model (run.force_model), as the median over N repeats (default 5), in
-one process so that every figure is on the same machine state:
+one process so that every figure is on the same machine state, for the nominal at the fixed
+0.5 ms step (33,000 RK4 steps) and for the shipped nominal (cases/queen_match/nominal.toml:
+the adaptive step, 0.25 ms through the transients and 5 ms settled, 8,715 steps):
   - wall time of the whole nominal case (16.5 s of sim), with and without the MCAP log;
   - its cost per step, and its ratio to a bare mj_step of the same model (same integrator, no
     callback, the same number of steps, a Python loop over mujoco.mj_step);
@@ -29,6 +31,8 @@ from chutedyn.runner.case import load_case
 from chutedyn.runner.simulate import Simulation
 
 NOMINAL = Path(__file__).resolve().parents[1] / "cases" / "queen_match" / "nominal.toml"
+#: the fixed 0.5 ms step (the figures before the adaptive step shipped)
+FIXED = {"run.timestep": "0.5 ms", "run.settled_timestep": False}
 
 
 def bare_steps(case, n: int) -> float:
@@ -88,13 +92,16 @@ def main() -> None:
   ap.add_argument("--models", default="native,python")
   args = ap.parse_args()
   models = args.models.split(",")
-  base = load_case(NOMINAL)
+  base = load_case(NOMINAL, FIXED)
   steps = full_run(base, False)[1]
-  results = {}
+  shipped = load_case(NOMINAL)
+  shipped_steps = full_run(shipped, False)[1]
+  results, adaptive = {}, {}
   for fm in models:
-    case = load_case(NOMINAL, {"run.force_model": fm})
+    case = load_case(NOMINAL, {**FIXED, "run.force_model": fm})
+    case_a = load_case(NOMINAL, {"run.force_model": fm})
     full_run(case, False)  # warm-up: the native build, caches
-    kinds = ["bare", "log", "no log"]
+    kinds = ["bare", "log", "no log", "adaptive bare", "adaptive log", "adaptive no log"]
     if fm == "native":
       kinds += ["no messages", "no /scene", "callback"]
     runs = {k: [] for k in kinds}
@@ -106,13 +113,34 @@ def main() -> None:
           runs[k].append(full_run(case, True)[0])
         elif k == "no log":
           runs[k].append(full_run(case, False)[0])
+        elif k == "adaptive bare":  # the shipped model's bare mj_step, as many steps
+          runs[k].append(bare_steps(shipped, shipped_steps))
+        elif k == "adaptive log":
+          runs[k].append(full_run(case_a, True)[0])
+        elif k == "adaptive no log":
+          runs[k].append(full_run(case_a, False)[0])
         elif k == "callback":
-          runs[k].append(callback_steps(NOMINAL, steps))
+          runs[k].append(callback_steps(load_case(NOMINAL, {**FIXED, "run.force_model": "native"}),
+                                        steps))
         else:
           runs[k].append(logged_variant(case, k))
-    results[fm] = {k: statistics.median(v) for k, v in runs.items()}
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    adaptive[fm] = {k.removeprefix("adaptive "): med.pop(k) for k in list(med)
+                    if k.startswith("adaptive")}
+    results[fm] = med
+  st = shipped.run
+  print(f"shipped nominal (cases/queen_match/nominal.toml): {shipped_steps} steps, dt = "
+        f"{st.timestep * 1e3:g} ms fine / {st.settled_timestep * 1e3:g} ms settled, "
+        f"{st.integrator}; medians of {args.repeat}")
+  for fm, r in adaptive.items():
+    b = r["bare"]
+    print(f"force model {fm!r} (bare mj_step beside it: {b / shipped_steps * 1e6:.1f} us/step):")
+    for k, label in (("log", "whole run with MCAP log"), ("no log", "whole run, no log")):
+      print(f"  {label:26s} {r[k]:7.3f} s wall  {r[k] / shipped_steps * 1e6:6.1f} us/step  "
+            f"ratio to bare mj_step {r[k] / b:5.2f} x")
   sim_t = steps * base.run.timestep
-  print(f"nominal case: {steps} steps = {sim_t:.1f} s of sim, dt = {base.run.timestep * 1e3:g} ms, "
+  print(f"nominal case at the fixed step: {steps} steps = {sim_t:.1f} s of sim, "
+        f"dt = {base.run.timestep * 1e3:g} ms, "
         f"{base.run.integrator}; medians of {args.repeat}, each model's runs interleaved with "
         f"a bare mj_step of the same model (Python loop, no callback)")
   for fm, r in results.items():
