@@ -9,10 +9,11 @@ the adaptive step, 0.25 ms through the transients and 5 ms settled, 8,715 steps)
   - wall time of the whole nominal case (16.5 s of sim), with and without the MCAP log;
   - its cost per step, and its ratio to a bare mj_step of the same model (same integrator, no
     callback, the same number of steps, a Python loop over mujoco.mj_step);
-and, for the native model, the cost of one callback call, and the breakdown of a logged run by
-differences of whole runs: without a log (the compiled loop and the Python boundary work),
-with the log's messages taken out (the logged samples' buffer and snapshots), without the
-/scene message, and whole.
+and, for the native model, the shipped nominal with run.native_loop = false too (every step
+back to Python, as every adaptive step was before the compiled loop took them), the cost of
+one callback call, and the breakdown of a logged run at the fixed step by differences of whole
+runs: without a log (the compiled loop and the Python boundary work), with the log's messages
+taken out (the logged samples' buffer and snapshots), without the /scene message, and whole.
 Wall times are Simulation.run's own (the model is compiled before; the native library is
 built before the first repeat, see docs/native.md for the build's cost).
 """
@@ -103,7 +104,8 @@ def main() -> None:
     full_run(case, False)  # warm-up: the native build, caches
     kinds = ["bare", "log", "no log", "adaptive bare", "adaptive log", "adaptive no log"]
     if fm == "native":
-      kinds += ["no messages", "no /scene", "callback"]
+      kinds += ["no messages", "no /scene", "callback", "adaptive log, every step in Python"]
+      case_p = load_case(NOMINAL, {"run.force_model": fm, "run.native_loop": False})
     runs = {k: [] for k in kinds}
     for _ in range(args.repeat):  # interleaved, so that every figure sees the same load
       for k in kinds:
@@ -119,6 +121,8 @@ def main() -> None:
           runs[k].append(full_run(case_a, True)[0])
         elif k == "adaptive no log":
           runs[k].append(full_run(case_a, False)[0])
+        elif k == "adaptive log, every step in Python":
+          runs[k].append(full_run(case_p, True)[0])
         elif k == "callback":
           runs[k].append(callback_steps(load_case(NOMINAL, {**FIXED, "run.force_model": "native"}),
                                         steps))
@@ -135,9 +139,11 @@ def main() -> None:
   for fm, r in adaptive.items():
     b = r["bare"]
     print(f"force model {fm!r} (bare mj_step beside it: {b / shipped_steps * 1e6:.1f} us/step):")
-    for k, label in (("log", "whole run with MCAP log"), ("no log", "whole run, no log")):
-      print(f"  {label:26s} {r[k]:7.3f} s wall  {r[k] / shipped_steps * 1e6:6.1f} us/step  "
-            f"ratio to bare mj_step {r[k] / b:5.2f} x")
+    for k, label in (("log", "whole run with MCAP log"), ("no log", "whole run, no log"),
+                     ("log, every step in Python", "with log, native_loop off")):
+      if k in r:
+        print(f"  {label:26s} {r[k]:7.3f} s wall  {r[k] / shipped_steps * 1e6:6.1f} us/step  "
+              f"ratio to bare mj_step {r[k] / b:5.2f} x")
   sim_t = steps * base.run.timestep
   print(f"nominal case at the fixed step: {steps} steps = {sim_t:.1f} s of sim, "
         f"dt = {base.run.timestep * 1e3:g} ms, "

@@ -743,15 +743,20 @@ class _Loop(ctypes.Structure):
               ("sched_level", _c_double * 9), ("sched_times", _c_double * 33),
               ("sched_h", _c_double), ("sched_fine", _c_double), ("sched_settled", _c_double),
               ("sched_settle_after", _c_double), ("sched_last_event", _c_double),
+              ("sched_lookahead", _c_double), ("sched_omega_dt", _c_double),
               ("sched_slack_t", _c_double * NC), ("sched_prev_t", _c_double),
               ("sched_prev_x", _c_double * 3), ("sched_settled_time", _c_double),
-              ("sched_fine_steps", _c_int), ("sched_settled_steps", _c_int)]
+              ("sched_fine_steps", _c_int), ("sched_settled_steps", _c_int),
+              ("sched_reason", _c_int), ("pad5", _c_int)]
 
 
 _LEVELS = {"altitude_below": 0, "speed_below": 1, "dynamic_pressure_below": 2}
 _UNTRACKED = ("stowed", "mortar", "bag", "released")
 _SNATCH = {"closed": 0, "ties": 1, "rising": 2, "falling": 3}
 _SNATCH_NAMES = ("closed", "ties", "rising", "falling")
+#: StepSchedule.reason by forces.c's SR_* code
+_SCHED_REASONS = ("", "phase", "filling", "snatch", "slack", "snap", "recent_event",
+                  "event_ahead", "rotation", "constraint")
 #: steps per chunk: the stop signals and the progress callback are checked between chunks
 CHUNK_STEPS = 1000
 
@@ -926,8 +931,10 @@ class NativeLoop:
     another one."""
     sim, lp = self.sim, self.lp
     seq = sim.sequence
-    from chutedyn.runner.stepping import _UNSETTLED_PHASES
+    from chutedyn.runner import stepping
+    _UNSETTLED_PHASES = stepping._UNSETTLED_PHASES
     lp.sched_on = 1
+    lp.sched_lookahead, lp.sched_omega_dt = stepping.LOOKAHEAD_STEPS, stepping.OMEGA_DT_SETTLED
     lp.sched_h = sim.m.opt.timestep
     lp.sched_fine, lp.sched_settled = schedule.fine, schedule.settled
     lp.sched_settle_after, lp.sched_last_event = schedule.settle_after, schedule.last_event_t
@@ -985,6 +992,7 @@ class NativeLoop:
       if lp.sched_slack_t[i] > -math.inf:
         schedule._slack_t[i] = lp.sched_slack_t[i]
     if lp.sched_fine_steps + lp.sched_settled_steps:
+      schedule.reason = _SCHED_REASONS[lp.sched_reason]
       x = list(lp.sched_prev_x)  # the snapshot of the last decision, as _value reads it
       schedule._prev = {"t": lp.sched_prev_t,
                         "spv": {"pos": [math.nan, math.nan, x[0]], "speed": x[1], "q": x[2]}}

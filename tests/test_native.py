@@ -80,8 +80,8 @@ def _pair(case: str, overrides: dict, tmp_path_factory, name: str, log: bool = T
   return out
 
 
-#: the fixed 0.5 ms step, where the compiled loop takes the quiet steps (the shipped cases'
-#: adaptive step returns every step to Python: test_adaptive_step_agrees)
+#: the fixed 0.5 ms step (the shipped cases' adaptive step: test_adaptive_step_agrees and
+#: test_adaptive_compiled_loop_is_the_python_loop)
 FIXED = {"run.timestep": "0.5 ms", "run.settled_timestep": False}
 RUNS = {
     "nominal": ("queen_match/nominal", FIXED),
@@ -335,8 +335,8 @@ def test_adaptive_step_agrees(tmp_path_factory):
   """With the adaptive step (run.settled_timestep = 2 ms, runner/stepping.py) the native
   callback reads m.opt.timestep at each call and the riser's relaxation step at each step:
   the nominal case to 8 s (the disreef and the full opening in it) agrees with the reference
-  within 1e-9, logs included. (The compiled loop runs at the fixed step only: here every step
-  returns to Python.)"""
+  within 1e-9, logs included; the native run's quiet steps are taken by the compiled loop
+  (forces.c cd_run with sched_decide, the schedule's port)."""
   runs = _pair("queen_match/nominal", {"run.settled_timestep": "2 ms", "run.end_time": "8 s"},
                tmp_path_factory, "adaptive")
   (sp, _, lp), (sn, _, ln) = runs["python"], runs["native"]
@@ -344,3 +344,46 @@ def test_adaptive_step_agrees(tmp_path_factory):
   assert not compare(sp, sn, 1e-9)["bad"]
   for topic in lp.messages:
     assert not compare(lp.messages[topic], ln.messages[topic], 1e-9, topic)["bad"]
+
+
+@pytest.mark.parametrize("case", ["queen_match/nominal", "queen_match/attitude_180"])
+def test_adaptive_compiled_loop_is_the_python_loop(case, tmp_path_factory, monkeypatch):
+  """The shipped adaptive step (0.25 ms through the transients, 5 ms settled) with the compiled
+  loop on and off (run.native_loop): the loop takes its steps at the size Python's
+  StepSchedule decided for the first, and decides each later one with forces.c sched_decide,
+  the port of StepSchedule._unsettled and _constrained, returning to Python when that is
+  another size. Both runs step the same C callback through the same states, so they must be
+  one run: the step counts and the schedule's counts, every summary figure, every logged
+  message and the final MuJoCo state bit for bit (exact equality: any difference is a
+  decision or a booking of the loop's own). The loop must have taken most of the settled
+  steps itself (counted from its returns), or the test would compare the Python loop with
+  itself."""
+  from chutedyn.runner import native
+  taken = {"settled": 0, "fine": 0}
+  run = native.NativeLoop.run
+  def counting(self, steps, max_steps=None):
+    r = run(self, steps, max_steps)
+    if r is not None:
+      taken["settled"] += self.lp.sched_settled_steps
+      taken["fine"] += self.lp.sched_fine_steps
+    return r
+  monkeypatch.setattr(native.NativeLoop, "run", counting)
+  out = {}
+  for on in (True, False):
+    sim = Simulation(load_case(case, {"run.native_loop": on}))
+    folder = tmp_path_factory.mktemp(f"loop_{on}")
+    out[on] = (sim.run(folder), sim, read_log(folder / "run.mcap"))
+  (sl, siml, ll), (sp, simp, lgp) = out[True], out[False]
+  assert sl["stepping"] == sp["stepping"] and sl["steps"] == sp["steps"]
+  # the loop's decisions: most of the settled steps (the rest are the first of each chunk)
+  assert taken["settled"] > 0.8 * sl["stepping"]["settled_steps"], taken
+  assert taken["fine"] > 0.3 * sl["stepping"]["fine_steps"], taken
+  res = compare(sl, sp, 0.0)
+  assert not res["bad"] and res["inexact"] == 0, res["bad"][:5]
+  assert sorted(ll.messages) == sorted(lgp.messages)
+  for topic in ll.messages:
+    assert len(ll.messages[topic]) == len(lgp.messages[topic]), topic
+    res = compare(ll.messages[topic], lgp.messages[topic], 0.0, topic)
+    assert not res["bad"] and res["inexact"] == 0, res["bad"][:5]
+  assert siml.d.time == simp.d.time
+  assert np.array_equal(siml.d.qpos, simp.d.qpos) and np.array_equal(siml.d.qvel, simp.d.qvel)

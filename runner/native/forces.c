@@ -834,10 +834,11 @@ typedef struct {
   int sched_level_kind[9], pad4;
   double sched_level[9], sched_times[33];
   double sched_h, sched_fine, sched_settled, sched_settle_after, sched_last_event;
+  double sched_lookahead, sched_omega_dt;  /* LOOKAHEAD_STEPS, OMEGA_DT_SETTLED */
   /* in/out: StepSchedule._slack_t (-inf: none), _prev's t and its altitude, speed and q,
    * and the counts of the decisions the loop took */
   double sched_slack_t[CD_NC], sched_prev_t, sched_prev_x[3], sched_settled_time;
-  int sched_fine_steps, sched_settled_steps;
+  int sched_fine_steps, sched_settled_steps, sched_reason, pad5;
 } cd_loop;
 
 static int diverged(const mjModel *m, const mjData *d) {
@@ -954,53 +955,59 @@ static double xs_of(const cd_ctx *c, const cd_loop *lp, int kind) {
   return kind == 0 ? c->s_xpos[3 * lp->spv_body + 2] : kind == 1 ? c->spv_speed : c->spv_q;
 }
 
+/* StepSchedule.reason of a decision (runner/native.py _SCHED_REASONS) */
+enum { SR_SETTLED = 0, SR_PHASE, SR_FILLING, SR_SNATCH, SR_SLACK, SR_SNAP, SR_RECENT, SR_AHEAD,
+       SR_ROTATION, SR_CONSTRAINT };
+
 /* runner/stepping.py StepSchedule.step's step (s) for the step that starts at d->time, from
  * the snapshot of the step just taken (the context's captured values), condition by condition
- * in the same order and with the same float expressions (LOOKAHEAD_STEPS = 2, OMEGA_DT_SETTLED
- * = 0.05). Its one side effect, StepSchedule._slack_t, sets a canopy's value to t, which the
- * Python schedule sets to the same t when it takes the decision itself. */
-static double sched_decide(const cd_ctx *c, cd_loop *lp, const mjModel *m, const mjData *d) {
+ * in the same order and with the same float expressions. Its one side effect, StepSchedule._slack_t, sets a canopy's value to t, which the
+ * Python schedule sets to the same t when it takes the decision itself; *why: the reason. */
+static double sched_decide(const cd_ctx *c, cd_loop *lp, const mjModel *m, const mjData *d,
+                           int *why) {
   const double t = d->time, fine = lp->sched_fine, big = lp->sched_settled;
   for (int k = 0; k < lp->sched_n; k++) {
     int i = lp->sched_order[k];
-    if (lp->sched_phase[i]) return fine;
+    if (lp->sched_phase[i]) { *why = SR_PHASE; return fine; }
     if (lp->sched_skip[i]) continue;
     const canopy_t *cp = &c->c[i];
     if (cp->fill.present) {
       double w, wdot;
       filling_weight(&cp->fill, t, &w, &wdot);
-      if (w != 1.0 || wdot != 0.0) return fine;               /* "filling" */
+      if (w != 1.0 || wdot != 0.0) { *why = SR_FILLING; return fine; }
     }
-    if (lp->track[i] ? lp->snatch[i] != 0 : lp->sched_snatch[i]) return fine;  /* "snatch" */
+    if (lp->track[i] ? lp->snatch[i] != 0 : lp->sched_snatch[i]) { *why = SR_SNATCH; return fine; }
     if (!c->riser_on[i]) continue;
     if (cp->tension <= 0.0) {
       lp->sched_slack_t[i] = t;
       double unstretched = cp->riser.length - cp->riser.stowed + cp->riser.torn;
       double gap = unstretched - cp->ten_length;
-      if (gap <= pmax(cp->ten_rate, 0.0) * 2.0 * big) return fine;       /* "slack" */
+      if (gap <= pmax(cp->ten_rate, 0.0) * lp->sched_lookahead * big) { *why = SR_SLACK; return fine; }
     } else if (t < lp->sched_slack_t[i] + lp->sched_settle_after - 1e-9) {
-      return fine;                                                         /* "snap" */
+      *why = SR_SNAP; return fine;
     }
   }
-  if (t < lp->sched_last_event + lp->sched_settle_after - 1e-9) return fine;  /* recent_event */
-  double horizon = t + big + fine;                                            /* event_ahead */
+  if (t < lp->sched_last_event + lp->sched_settle_after - 1e-9) { *why = SR_RECENT; return fine; }
+  *why = SR_AHEAD;
+  double horizon = t + big + fine;
   for (int k = 0; k < lp->sched_n_times; k++) if (lp->sched_times[k] - 1e-9 <= horizon) return fine;
-  double reach = 2.0 * big;
-  const double xs[3] = {c->s_xpos[3 * lp->spv_body + 2], c->spv_speed, c->spv_q};
+  double reach = lp->sched_lookahead * big;
   for (int k = 0; k < lp->sched_n_levels; k++) {
     int kind = lp->sched_level_kind[k];
-    double x = xs[kind], level = lp->sched_level[k];
+    double x = xs_of(c, lp, kind), level = lp->sched_level[k];
     if (x <= level) return fine;
     double rate = 0.0;
     if (lp->sched_has_prev && c->snap_time > lp->sched_prev_t)
       rate = (x - lp->sched_prev_x[kind]) / (c->snap_time - lp->sched_prev_t);
     if (x + pmin(rate, 0.0) * reach <= level) return fine;
   }
-  for (int b = -1; b < c->nc; b++) {                                          /* rotation */
+  *why = SR_ROTATION;
+  for (int b = -1; b < c->nc; b++) {
     const double *w = c->s_qvel + (b < 0 ? c->spv_dof : c->c[b].dof) + 3;
-    if (sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * big > 0.05) return fine;
+    if (sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * big > lp->sched_omega_dt) return fine;
   }
-  double tc = INFINITY;                                                       /* _constrained */
+  *why = SR_SETTLED;  /* _constrained */
+  double tc = INFINITY;
   for (int k = 0; k < m->neq; k++)
     if (d->eq_active[k] && m->eq_solref[k * mjNREF] > 0.0) tc = pmin(tc, m->eq_solref[k * mjNREF]);
   if (d->ncon) {
@@ -1012,6 +1019,7 @@ static double sched_decide(const cd_ctx *c, cd_loop *lp, const mjModel *m, const
     if (any) tc = pmin(tc, lo);
   }
   if (big <= 0.5 * tc + 1e-12) return big;
+  *why = SR_CONSTRAINT;
   double f = floor(0.5 * tc / fine + 1e-9);
   return (f < 1.0 ? 1.0 : f) * fine;
 }
@@ -1047,8 +1055,10 @@ int cd_run(cd_ctx *c, const mjModel *m, mjData *d, cd_loop *lp) {
       if (lp->n_samples >= lp->sample_cap) break;
     }
     if (lp->sched_on && n + 1 < lp->max_steps) {  /* the next step's size, as Python decides it */
-      double h = sched_decide(c, lp, m, d);
+      int why;
+      double h = sched_decide(c, lp, m, d, &why);
       if (h != lp->sched_h) break;  /* another step: Python decides it again and takes it */
+      lp->sched_reason = why;
       if (h == lp->sched_fine) lp->sched_fine_steps++;
       else { lp->sched_settled_steps++; lp->sched_settled_time += h; }
       lp->sched_has_prev = 1;
