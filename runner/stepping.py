@@ -44,6 +44,12 @@ full sequence (fine step 0.25 ms), the packs' 2 ms welds at a 5 ms step moved th
 0.86 deg from the fixed-step run in 10 s of drogue flight; at the 1 ms this rule takes, < 0.1 mm
 and 0.001 deg (14,284 steps instead of 40,000).
 
+This module is the reference statement of the schedule. With the native force model the
+compiled step loop makes the same decisions in C (runner/native/forces.c `sched_decide`, a
+port of `_unsettled` and `_constrained` in the same order, docs/native.md "Adaptive step"):
+a change to either function must be made there too (tests/test_native.py
+test_adaptive_compiled_loop_is_the_python_loop holds the two together).
+
 Everything in the run that counted steps counts time (runner/simulate.py): the mortar stroke,
 the log samples; the RK4 work weights read m.opt.timestep; the riser's relaxation step
 (aero/riser.py Riser.step) is set with the step.
