@@ -357,22 +357,41 @@ def test_adaptive_compiled_loop_is_the_python_loop(case, tmp_path_factory, monke
   message and the final MuJoCo state bit for bit (exact equality: any difference is a
   decision or a booking of the loop's own). The loop must have taken most of the settled
   steps itself (counted from its returns), or the test would compare the Python loop with
-  itself."""
-  from chutedyn.runner import native
+  itself; the reason the loop books at a chunk's end (StepSchedule.reason) is the one the
+  Python schedule gave for the same step."""
+  from chutedyn.runner import native, stepping
   taken = {"settled": 0, "fine": 0}
-  run = native.NativeLoop.run
+  run, step = native.NativeLoop.run, stepping.StepSchedule.step
+  loop_reasons, python_reasons = [], {}
   def counting(self, steps, max_steps=None):
     r = run(self, steps, max_steps)
     if r is not None:
-      taken["settled"] += self.lp.sched_settled_steps
-      taken["fine"] += self.lp.sched_fine_steps
+      lp = self.lp
+      taken["settled"] += lp.sched_settled_steps
+      taken["fine"] += lp.sched_fine_steps
+      if lp.sched_fine_steps + lp.sched_settled_steps:  # its last decision: the last step's
+        loop_reasons.append((self.sim.d.time - self.sim.m.opt.timestep,
+                             self.sim.schedule.reason))
     return r
+  def recording(self, snap, t):
+    h = step(self, snap, t)
+    python_reasons[t] = self.reason
+    return h
   monkeypatch.setattr(native.NativeLoop, "run", counting)
   out = {}
   for on in (True, False):
     sim = Simulation(load_case(case, {"run.native_loop": on}))
     folder = tmp_path_factory.mktemp(f"loop_{on}")
+    if not on:
+      monkeypatch.setattr(stepping.StepSchedule, "step", recording)
     out[on] = (sim.run(folder), sim, read_log(folder / "run.mcap"))
+  # the step start recomputed as time - step can differ from Python's in the last bit: the
+  # nearest recorded start within a nanosecond
+  starts = sorted(python_reasons)
+  for t, why in loop_reasons:
+    k = _nearest(starts, t)
+    assert abs(starts[k] - t) < 1e-9 and python_reasons[starts[k]] == why, (t, why)
+  assert len(loop_reasons) > 5
   (sl, siml, ll), (sp, simp, lgp) = out[True], out[False]
   assert sl["stepping"] == sp["stepping"] and sl["steps"] == sp["steps"]
   # the loop's decisions: most of the settled steps (the rest are the first of each chunk)
@@ -387,3 +406,11 @@ def test_adaptive_compiled_loop_is_the_python_loop(case, tmp_path_factory, monke
     assert not res["bad"] and res["inexact"] == 0, res["bad"][:5]
   assert siml.d.time == simp.d.time
   assert np.array_equal(siml.d.qpos, simp.d.qpos) and np.array_equal(siml.d.qvel, simp.d.qvel)
+
+
+def _nearest(sorted_ts: list, t: float) -> int:
+  """Index of the value of sorted_ts nearest t."""
+  import bisect
+  k = bisect.bisect_left(sorted_ts, t)
+  return min((j for j in (k - 1, k) if 0 <= j < len(sorted_ts)),
+             key=lambda j: abs(sorted_ts[j] - t))
