@@ -49,9 +49,12 @@ of sim time (docs/outputs.md).
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import orjson
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 NUM = {"type": "number"}
@@ -142,6 +145,77 @@ CHUNK_SIZE = 256 * 1024
 FLUSH_PERIOD = 0.05
 
 
+#: a Message record's head: opcode, record length, channel id, sequence, log time, publish time
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = _MESSAGE_HEAD.size - 9  # the record length counts the fields after the head
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)
+
+
+class _MessageIndex(MessageIndex):
+  """mcap's MessageIndex record, written in one pack (its own write packs each entry's two
+  fields one at a time): the same bytes."""
+
+  def write(self, stream) -> None:
+    n = len(self.records)
+    stream.start_record(Opcode.MESSAGE_INDEX)
+    stream.write(struct.pack(f"<HI{2 * n}Q", self.channel_id, 16 * n,
+                             *[v for entry in self.records for v in entry]))
+    stream.finish_record()
+
+
+class _Writer(Writer):
+  """mcap's Writer with a faster add_message that writes the same bytes.
+
+  Writer.add_message builds a Message object and writes it field by field through the record
+  builder (about 3 us a message; a logged sample has 13 or more). This one books the same
+  statistics and chunk index entries and packs the record in one struct call. It uses the
+  Writer's and the ChunkBuilder's private fields (mcap 1.x); where they are not there (another
+  mcap), it falls back to Writer.add_message. tests/test_mcaplog.py checks that both write the
+  same file.
+  """
+
+  def __init__(self, *args, **kwargs):
+    super().__init__(*args, **kwargs)
+    try:
+      self._stats = self._Writer__statistics
+      self._chunk = self._Writer__chunk_builder
+      self._chunk_limit = self._Writer__chunk_size
+      self._finalize_chunk = self._Writer__finalize_chunk
+      self._chunk.record_writer._buffer.tell()
+      self._chunk.message_indices, self._chunk.num_messages  # noqa: B018 (the fields used)
+      self._fast = self._chunk is not None
+    except AttributeError:
+      self._fast = False
+
+  def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                  sequence: int = 0) -> None:
+    if not self._fast:
+      return super().add_message(channel_id, log_time, data, publish_time, sequence)
+    st, cb = self._stats, self._chunk
+    if st.message_count == 0 or log_time < st.message_start_time:
+      st.message_start_time = log_time
+    if log_time > st.message_end_time:
+      st.message_end_time = log_time
+    st.channel_message_counts[channel_id] += 1
+    st.message_count += 1
+    if cb.num_messages == 0 or log_time < cb.message_start_time:
+      cb.message_start_time = log_time
+    if log_time > cb.message_end_time:
+      cb.message_end_time = log_time
+    buf = cb.record_writer._buffer
+    offset = buf.tell()
+    index = cb.message_indices.get(channel_id)
+    if index is None:
+      index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+    index.records.append((log_time, offset))
+    cb.num_messages += 1
+    buf.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS + len(data), channel_id,
+                                 sequence, log_time, publish_time))
+    buf.write(data)
+    if offset + _MESSAGE_HEAD.size + len(data) > self._chunk_limit:
+      self._finalize_chunk()
+
+
 class McapLog:
   """Writes one run's MCAP file.
 
@@ -159,7 +233,7 @@ class McapLog:
                extra_topics: dict | None = None):
     # buffered: the writer reuses its record buffer, which an unbuffered file would write late
     self._f = open(out, "wb") if isinstance(out, (str, Path)) else out
-    self._w = Writer(self._f, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
+    self._w = _Writer(self._f, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
                      enable_crcs=True, enable_data_crcs=True)
     self._w.start(profile="", library=library)
     self._ch = {}

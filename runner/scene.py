@@ -51,6 +51,13 @@ def _quat(q_wxyz) -> dict:
           "w": float(q_wxyz[0])}
 
 
+_LINE_COLOUR = _colour(LINE_RGBA)
+_LINE_POSE = {"position": _vec((0, 0, 0)), "orientation": _IDENTITY}
+#: (cos a, sin a) of the suspension lines' rim points, a = 2 pi k / N_LINES
+_RIM = [(math.cos(2 * math.pi * k / N_LINES), math.sin(2 * math.pi * k / N_LINES))
+        for k in range(N_LINES)]
+
+
 def _entity(ns: int, frame: str, ident: str, locked: bool, **prims) -> dict:
   e = {"timestamp": stamp(ns), "frame_id": frame, "id": ident, "lifetime": _ZERO,
        "frame_locked": locked, "metadata": [], "arrows": [], "cubes": [], "spheres": [],
@@ -61,8 +68,7 @@ def _entity(ns: int, frame: str, ident: str, locked: bool, **prims) -> dict:
 
 def _line(points, rgba, kind: int = 0, thickness: float = 0.03) -> dict:
   """kind 0 LINE_STRIP, 2 LINE_LIST (foxglove.LineType)."""
-  return {"type": kind, "pose": {"position": _vec((0, 0, 0)), "orientation": _IDENTITY},
-          "thickness": thickness, "scale_invariant": False,
+  return {"type": kind, "pose": _LINE_POSE, "thickness": thickness, "scale_invariant": False,
           "points": [_vec(p) for p in points], "color": _colour(rgba), "colors": [],
           "indices": []}
 
@@ -110,44 +116,59 @@ class SceneBuilder:
     conf = m.site("confluence")
     self.confluence_local = m.site_pos[conf.id].copy()
     self.confluences = conf_local
+    self._colours, self._confluence_points = {}, {}
+    # (body, its geoms' _geom_prims, its (spheres, cylinders, lines) if it has no canopy)
+    self._body_prims = []
+    for body, geoms in self.bodies:
+      prims = [self._geom_prims(*g) for g in geoms]
+      fixed = None
+      if all(p[6] is None for p in prims):
+        fixed = ([p[2] for p in prims if p[1] == "spheres"],
+                 [p[2] for p in prims if p[1] == "cylinders"], [])
+      self._body_prims.append((body, prims, fixed))
     # wrap spheres by geom id: (body name, centre in the body frame, radius)
     self.wrap = {g: (m.body(m.geom_bodyid[g]).name, m.geom_pos[g].copy(), float(m.geom_size[g, 0]))
                  for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE}
 
+  def _geom_prims(self, name, gtype, size, pos, quat, rgba) -> tuple:
+    """What update draws for one visual geom, built once: (name, "spheres" | "cylinders" |
+    None, its primitive at the model's size, pos, size, orientation, canopy scale (index in
+    the snapshot's canopies, CdS_full m^2) or None)."""
+    self._colours[name] = _colour(rgba)
+    pose = {"position": _vec(pos), "orientation": _quat(quat)}
+    kind, prim = None, None
+    if gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
+      kind, prim = "cylinders", {"pose": pose, "size": _vec((2 * size[0], 2 * size[0], 2 * size[1])),
+                                 "bottom_scale": 1.0, "top_scale": 1.0, "color": _colour(rgba)}
+    elif gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
+      kind, prim = "spheres", {"pose": pose, "size": _vec((2 * size[0],) * 3),
+                               "color": _colour(rgba)}
+    elif gtype == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+      kind, prim = "spheres", {"pose": pose, "size": _vec(2 * size), "color": _colour(rgba)}
+    scale = self.canopy_scale.get(name)
+    if scale is not None:
+      self._confluence_points[name] = _vec(self.confluences.get(name, self.confluence_local))
+    return name, kind, prim, pos, size, _quat(quat), scale
+
   def update(self, t: float, snap: dict) -> dict:
-    """The foxglove.SceneUpdate at sim time t (s) for the ForceModel snapshot `snap`."""
+    """The foxglove.SceneUpdate at sim time t (s) for the ForceModel snapshot `snap`.
+
+    What does not move with the snapshot (every rigid geom's primitive, a canopy's colour and
+    orientation, the line colours) is built once and shared by every message: the returned
+    dict is for serialising, not for changing in place."""
     ns = int(round(t * 1e9))
     ents = []
     cans = snap.get("canopies") or [snap["parachute"]]
-    for body, geoms in self.bodies:
-      spheres, cylinders, lines = [], [], []
-      for name, gtype, size, pos, quat, rgba in geoms:
-        if name in self.canopy_scale and self.canopy_scale[name][0] < len(cans):
-          i, full = self.canopy_scale[name]
-          ratio = cans[i]["cds"] / full if full > 0 else 1.0
-          r_full = float(size[0])
-          r = max(r_full * math.sqrt(max(ratio, 0.0)), 0.02 * r_full)  # a packed canopy shows
-          crown = pos[2] - 0.5 * r_full
-          centre = (pos[0], pos[1], crown + 0.5 * r)
-          spheres.append({"pose": {"position": _vec(centre), "orientation": _quat(quat)},
-                          "size": _vec((2 * r, 2 * r, r)), "color": _colour(rgba)})
-          rim_z = crown + 0.5 * r
-          conf = self.confluences.get(name, self.confluence_local)
-          pts = []
-          for k in range(N_LINES):
-            a = 2 * math.pi * k / N_LINES
-            pts += [(pos[0] + r * math.cos(a), pos[1] + r * math.sin(a), rim_z), conf]
-          lines.append(_line(pts, LINE_RGBA, kind=2, thickness=0.01))
-          continue
-        pose = {"position": _vec(pos), "orientation": _quat(quat)}
-        if gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
-          cylinders.append({"pose": pose, "size": _vec((2 * size[0], 2 * size[0], 2 * size[1])),
-                            "bottom_scale": 1.0, "top_scale": 1.0, "color": _colour(rgba)})
-        elif gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
-          spheres.append({"pose": pose, "size": _vec((2 * size[0],) * 3),
-                          "color": _colour(rgba)})
-        elif gtype == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-          spheres.append({"pose": pose, "size": _vec(2 * size), "color": _colour(rgba)})
+    for body, geoms, fixed in self._body_prims:
+      if fixed is not None:  # no canopy on this body: all its primitives are constant
+        spheres, cylinders, lines = fixed
+      else:
+        spheres, cylinders, lines = [], [], []
+        for name, kind, prim, pos, size, orientation, scale in geoms:
+          if scale is not None and scale[0] < len(cans):
+            spheres.append(self._canopy_sphere(name, pos, size, orientation, scale, cans, lines))
+          elif kind is not None:
+            (spheres if kind == "spheres" else cylinders).append(prim)
       ents.append(_entity(ns, body, body, True, spheres=spheres, cylinders=cylinders,
                           lines=lines))
     pts, slack = self.riser_polyline(snap)
@@ -167,6 +188,26 @@ class SceneBuilder:
                           metadata=[{"key": "state", "value": state},
                                     {"key": "tension_N", "value": f"{c['tension']:.1f}"}]))
     return {"deletions": [], "entities": ents}
+
+  def _canopy_sphere(self, name, pos, size, orientation, scale, cans, lines) -> dict:
+    """A canopy geom drawn at its canopy's current drag area: its sphere primitive, and its
+    suspension lines (a LINE_LIST from the rim to the confluence) appended to `lines`."""
+    i, full = scale
+    ratio = cans[i]["cds"] / full if full > 0 else 1.0
+    r_full = float(size[0])
+    r = max(r_full * math.sqrt(max(ratio, 0.0)), 0.02 * r_full)  # a packed canopy shows
+    crown = pos[2] - 0.5 * r_full
+    rim_z = crown + 0.5 * r
+    sphere = {"pose": {"position": _vec((pos[0], pos[1], rim_z)), "orientation": orientation},
+              "size": _vec((2 * r, 2 * r, r)), "color": self._colours[name]}
+    conf = self._confluence_points[name]
+    pts = []
+    x, y, z = float(pos[0]), float(pos[1]), float(rim_z)
+    for cos_a, sin_a in _RIM:
+      pts += [{"x": x + r * cos_a, "y": y + r * sin_a, "z": z}, conf]
+    lines.append({"type": 2, "pose": _LINE_POSE, "thickness": 0.01, "scale_invariant": False,
+                  "points": pts, "color": _LINE_COLOUR, "colors": [], "indices": []})
+    return sphere
 
   def riser_polyline(self, snap: dict) -> tuple[list, bool]:
     """The riser from the confluence to the SPV attach point (world, m): [(x, y, z)], slack."""
