@@ -29,6 +29,9 @@ from chutedyn.runner.case import load_case
 from chutedyn.runner.simulate import Simulation
 
 NOMINAL = Path(__file__).resolve().parents[1] / "cases" / "queen_match" / "nominal.toml"
+#: issue 16's figure is at the fixed 0.5 ms step (33,000 steps); the shipped nominal takes the
+#: adaptive step (0.25 ms fine, 5 ms settled), which the compiled loop does not run
+FIXED_STEP = {"run.timestep": "0.5 ms", "run.settled_timestep": False}
 
 
 def bare_steps(case, n: int) -> float:
@@ -45,7 +48,8 @@ def callback_steps(case, n: int) -> float:
   """Seconds for n mj_step calls (Python loop) with the case's native callback installed
   (every call a later-stage one: no riser update or filling advance), from the same start."""
   from chutedyn.runner.forces import installed
-  sim = Simulation(load_case(case, {"run.force_model": "native"}) if isinstance(case, Path)
+  sim = Simulation(load_case(case, {**FIXED_STEP, "run.force_model": "native"})
+                   if isinstance(case, Path)
                    else case)
   m, d = sim.m, sim.d
   with installed(sim.forces):
@@ -88,11 +92,11 @@ def main() -> None:
   ap.add_argument("--models", default="native,python")
   args = ap.parse_args()
   models = args.models.split(",")
-  base = load_case(NOMINAL)
+  base = load_case(NOMINAL, FIXED_STEP)
   steps = full_run(base, False)[1]
   results = {}
   for fm in models:
-    case = load_case(NOMINAL, {"run.force_model": fm})
+    case = load_case(NOMINAL, {**FIXED_STEP, "run.force_model": fm})
     full_run(case, False)  # warm-up: the native build, caches
     kinds = ["bare", "log", "no log"]
     if fm == "native":
