@@ -145,6 +145,8 @@ CHUNK_SIZE = 256 * 1024
 FLUSH_PERIOD = 0.05
 
 
+_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+
 #: a Message record's head: opcode, record length, channel id, sequence, log time, publish time
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS = _MESSAGE_HEAD.size - 9  # the record length counts the fields after the head
@@ -253,11 +255,13 @@ class McapLog:
 
   def write(self, topic: str, t: float, msg: dict) -> None:
     """Adds a message on `topic` at sim time t (s) (or at the channel's last time, if later)."""
-    ns = max(int(round(t * 1e9)), self._last_ns[topic])
-    self._last_ns[topic] = ns
-    self._w.add_message(self._ch[topic], log_time=ns, publish_time=ns,
-                        data=orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY),
-                        sequence=self._seq)
+    ns = int(round(t * 1e9))
+    last = self._last_ns[topic]
+    if ns > last:
+      self._last_ns[topic] = ns
+    else:
+      ns = last
+    self._w.add_message(self._ch[topic], ns, orjson.dumps(msg, option=_NUMPY), ns, self._seq)
     self._seq += 1
 
   def tick(self, t: float) -> None:

@@ -78,9 +78,13 @@ def sphere_arc(centre, p1, p2, radius: float, n: int = 12) -> np.ndarray:
   return centre + radius * dirs
 
 
-def _arc_length(chord: np.ndarray, n_hat: np.ndarray, h: float, k: int = 64) -> float:
-  u = (np.arange(k) + 0.5) / k  # midpoint rule on the parabola's derivative
-  der = chord[None, :] + np.outer(4 * h * (1 - 2 * u), n_hat)
+_ARC_K = 64
+_ARC_U = (np.arange(_ARC_K) + 0.5) / _ARC_K  # midpoint rule on the parabola's derivative
+_ARC_W = 1 - 2 * _ARC_U
+
+
+def _arc_length(chord: np.ndarray, n_hat: np.ndarray, h: float) -> float:
+  der = chord[None, :] + np.outer(4 * h * _ARC_W, n_hat)
   return float(np.linalg.norm(der, axis=1).mean())
 
 
