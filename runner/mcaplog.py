@@ -178,14 +178,15 @@ class _Writer(Writer):
 
   def __init__(self, *args, **kwargs):
     super().__init__(*args, **kwargs)
-    try:
+    try:  # the private fields add_message books; a chunked writer only
       self._stats = self._Writer__statistics
       self._chunk = self._Writer__chunk_builder
       self._chunk_limit = self._Writer__chunk_size
       self._finalize_chunk = self._Writer__finalize_chunk
-      self._chunk.record_writer._buffer.tell()
-      self._chunk.message_indices, self._chunk.num_messages  # noqa: B018 (the fields used)
-      self._fast = self._chunk is not None
+      cb = self._chunk
+      self._fast = all(hasattr(cb, f) for f in (
+          "message_indices", "num_messages", "message_start_time", "message_end_time")) and \
+          hasattr(cb.record_writer._buffer, "tell")
     except AttributeError:
       self._fast = False
 

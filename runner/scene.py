@@ -22,6 +22,7 @@ SceneUpdate.json (runner/foxglove_schemas/) field for field.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -56,6 +57,17 @@ _LINE_POSE = {"position": _vec((0, 0, 0)), "orientation": _IDENTITY}
 #: (cos a, sin a) of the suspension lines' rim points, a = 2 pi k / N_LINES
 _RIM = [(math.cos(2 * math.pi * k / N_LINES), math.sin(2 * math.pi * k / N_LINES))
         for k in range(N_LINES)]
+
+
+class _GeomPrim(NamedTuple):
+  """One visual geom as update draws it, built once."""
+  name: str
+  kind: str | None      # the entity list it goes in: "spheres", "cylinders" (None: not drawn)
+  prim: dict | None     # its primitive at the model's size
+  pos: np.ndarray       # (3,) m, in its body's frame
+  size: np.ndarray      # MuJoCo geom_size (3,) m
+  orientation: dict     # its quaternion as a foxglove.Quaternion
+  scale: tuple | None   # a canopy: (its index in the snapshot's canopies, CdS_full m^2)
 
 
 def _entity(ns: int, frame: str, ident: str, locked: bool, **prims) -> dict:
@@ -117,23 +129,21 @@ class SceneBuilder:
     self.confluence_local = m.site_pos[conf.id].copy()
     self.confluences = conf_local
     self._colours, self._confluence_points = {}, {}
-    # (body, its geoms' _geom_prims, its (spheres, cylinders, lines) if it has no canopy)
+    # (body, its geoms' _GeomPrims, its (spheres, cylinders, lines) if it has no canopy)
     self._body_prims = []
     for body, geoms in self.bodies:
       prims = [self._geom_prims(*g) for g in geoms]
       fixed = None
-      if all(p[6] is None for p in prims):
-        fixed = ([p[2] for p in prims if p[1] == "spheres"],
-                 [p[2] for p in prims if p[1] == "cylinders"], [])
+      if all(p.scale is None for p in prims):
+        fixed = ([p.prim for p in prims if p.kind == "spheres"],
+                 [p.prim for p in prims if p.kind == "cylinders"], [])
       self._body_prims.append((body, prims, fixed))
     # wrap spheres by geom id: (body name, centre in the body frame, radius)
     self.wrap = {g: (m.body(m.geom_bodyid[g]).name, m.geom_pos[g].copy(), float(m.geom_size[g, 0]))
                  for g in range(m.ngeom) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE}
 
-  def _geom_prims(self, name, gtype, size, pos, quat, rgba) -> tuple:
-    """What update draws for one visual geom, built once: (name, "spheres" | "cylinders" |
-    None, its primitive at the model's size, pos, size, orientation, canopy scale (index in
-    the snapshot's canopies, CdS_full m^2) or None)."""
+  def _geom_prims(self, name, gtype, size, pos, quat, rgba) -> _GeomPrim:
+    """What update draws for one visual geom (self.bodies' entry), built once."""
     self._colours[name] = _colour(rgba)
     pose = {"position": _vec(pos), "orientation": _quat(quat)}
     kind, prim = None, None
@@ -148,7 +158,7 @@ class SceneBuilder:
     scale = self.canopy_scale.get(name)
     if scale is not None:
       self._confluence_points[name] = _vec(self.confluences.get(name, self.confluence_local))
-    return name, kind, prim, pos, size, _quat(quat), scale
+    return _GeomPrim(name, kind, prim, pos, size, _quat(quat), scale)
 
   def update(self, t: float, snap: dict) -> dict:
     """The foxglove.SceneUpdate at sim time t (s) for the ForceModel snapshot `snap`.
