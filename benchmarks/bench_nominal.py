@@ -50,7 +50,8 @@ def callback_steps(case, n: int) -> float:
   """Seconds for n mj_step calls (Python loop) with the case's native callback installed
   (every call a later-stage one: no riser update or filling advance), from the same start."""
   from chutedyn.runner.forces import installed
-  sim = Simulation(load_case(case, {"run.force_model": "native"}) if isinstance(case, Path)
+  sim = Simulation(load_case(case, {**FIXED, "run.force_model": "native"})
+                   if isinstance(case, Path)
                    else case)
   m, d = sim.m, sim.d
   with installed(sim.forces):
@@ -124,8 +125,7 @@ def main() -> None:
         elif k == "adaptive log, every step in Python":
           runs[k].append(full_run(case_p, True)[0])
         elif k == "callback":
-          runs[k].append(callback_steps(load_case(NOMINAL, {**FIXED, "run.force_model": "native"}),
-                                        steps))
+          runs[k].append(callback_steps(NOMINAL, steps))
         else:
           runs[k].append(logged_variant(case, k))
     med = {k: statistics.median(v) for k, v in runs.items()}

@@ -45,8 +45,12 @@ def fixed_run():
 
 @pytest.fixture(scope="module")
 def settled_run():
-  """The nominal case at 0.5 ms with run.settled_timestep = 5 ms: (summary, [(t, dt, reason)])."""
-  case = load_case(NOMINAL, overrides={"run.timestep": "0.5 ms", "run.settled_timestep": "5 ms"})
+  """The nominal case at 0.5 ms with run.settled_timestep = 5 ms: (summary, [(t, dt, reason)]).
+  Every step returns to Python (run.native_loop = false) so that the trace sees each decision
+  of the Python schedule; the compiled loop's own decisions (forces.c sched_decide) are held to
+  these in tests/test_native.py test_adaptive_compiled_loop_is_the_python_loop."""
+  case = load_case(NOMINAL, overrides={"run.timestep": "0.5 ms", "run.settled_timestep": "5 ms",
+                                       "run.native_loop": False})
   with pytest.MonkeyPatch.context() as mp:
     mp.setattr(simulate, "StepSchedule", _Traced)
     sim = Simulation(case)
