@@ -57,6 +57,8 @@ def overrides(end: float, settled_ms: float | None, force_model: str | None,
     items.append(f'"run.end_time" = "{end:g} s"')
   if settled_ms is not None:
     items.append(f'"run.settled_timestep" = "{settled_ms:g} ms"')
+  else:  # "none": a fixed step (the shipped nominal has a settled step of its own)
+    items.append('"run.settled_timestep" = false')
   if force_model is not None:
     items.append(f'"run.force_model" = "{force_model}"')
   return "{ " + ", ".join(items) + " }"
@@ -107,7 +109,7 @@ def main() -> None:
   ap.add_argument("--workers", default="1,2")
   ap.add_argument("--settled", default="none,5",
                   help='schedules, each [FINE_MS/]SETTLED_MS or [FINE_MS/]none (fixed step); '
-                  'FINE_MS sets run.timestep (default: the case\'s, 0.5 ms)')
+                  'FINE_MS sets run.timestep (default: the case\'s, 0.25 ms)')
   ap.add_argument("--force-model", choices=("python", "native"))
   ap.add_argument("--dask", action="store_true", help="also a 2-worker Dask LocalCluster")
   ap.add_argument("--project", type=int, default=10000, help="campaign size to project")
