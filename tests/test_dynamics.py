@@ -31,6 +31,8 @@ interpolates linearly, so inside that segment the slope is exact).
 
 from __future__ import annotations
 
+import sys
+
 import math
 
 import mujoco
@@ -53,8 +55,23 @@ def _const_table(rows: int, cols: int | None, value: float) -> str:
   return "[" + ", ".join([row] * rows) + "]"
 
 
+#: the force model of the run under test (the fixture below runs every test with both)
+_FORCE_MODEL = "native"
+
+
+@pytest.fixture(autouse=True, params=["native", "python"])
+def force_model(request, monkeypatch):
+  """Every hand-derived check here holds both force models to the physics on their own, not
+  only to each other (tests/test_native.py holds them to each other)."""
+  monkeypatch.setattr(sys.modules[__name__], "_FORCE_MODEL", request.param)
+  return request.param
+
+
 def _sim(tmp_path, body: str) -> Simulation:
-  return Simulation(load_case(write_case(tmp_path, body)))
+  sim = Simulation(load_case(write_case(tmp_path, body),
+                             overrides={"run.force_model": _FORCE_MODEL}))
+  assert sim.force_model == _FORCE_MODEL
+  return sim
 
 
 CANOPY = f"""
