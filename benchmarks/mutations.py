@@ -85,11 +85,11 @@ MUTATIONS = [
     # --- runner/forces.py: the callback ------------------------------------------------------
     M("M06", "canopy force applied ahead of the CM (z_ref sign): an unstable canopy",
       "runner/forces.py",
-      [("mb1 = transfer(fb1, (mx, my, 0.0), self.z_ref)",
-        "mb1 = transfer(fb1, (mx, my, 0.0), -self.z_ref)")], AERO),
+      [("mb1 = transfer(fb1, (mx, my, 0.0), zr)",
+        "mb1 = transfer(fb1, (mx, my, 0.0), -zr)")], AERO),
     M("M07", "canopy force's application point 10 % closer to the CM", "runner/forces.py",
-      [("mb1 = transfer(fb1, (mx, my, 0.0), self.z_ref)",
-        "mb1 = transfer(fb1, (mx, my, 0.0), 0.9 * self.z_ref)")], AERO),
+      [("mb1 = transfer(fb1, (mx, my, 0.0), zr)",
+        "mb1 = transfer(fb1, (mx, my, 0.0), 0.9 * zr)")], AERO),
     M("M08", "SPV centre of pressure flipped ahead of the CM: an unstable SPV", "runner/forces.py",
       [("mb3 = transfer(fb3, md3, xcp)", "mb3 = transfer(fb3, md3, -xcp)")],
       AERO),
@@ -108,12 +108,12 @@ MUTATIONS = [
       [("u1 = R1[0] * v1[0] + R1[3] * v1[1] + R1[6] * v1[2]",
         "u1 = R1[1] * v1[0] + R1[4] * v1[1] + R1[7] * v1[2]")], AERO),
     M("M15", "mortar reaction at half strength", "runner/forces.py",
-      [("fm = self.mortar_force", "fm = 0.5 * self.mortar_force")], LOADS + NOMINAL),
+      [("fm = self.c_mortar[i]", "fm = 0.5 * self.c_mortar[i]")], LOADS + NOMINAL),
     # --- runner/simulate.py: the riser's damping ------------------------------------------------
     M("M16", "riser damping from the wrong reduced mass (m1 m1 / (m1 + m1): -29 %)",
       "runner/simulate.py",
-      [("damping_coefficient(r.damping_ratio, k, c.parachute.mass, c.spv.mass)",
-        "damping_coefficient(r.damping_ratio, k, c.parachute.mass, c.parachute.mass)")], RISER),
+      [("damping_coefficient(r.damping_ratio, k, m1, m2)",
+        "damping_coefficient(r.damping_ratio, k, m1, m1)")], RISER),
     # --- aero/apparent_mass.py ---------------------------------------------------------------
     M("M17", "apparent-inertia growth exponent dI_A/dt: 2.5 -> 1.5", "aero/apparent_mass.py",
       [("g_i = rho_dot / rho + 2.5 * cds_dot / cds", "g_i = rho_dot / rho + 1.5 * cds_dot / cds")],
@@ -142,16 +142,20 @@ MUTATIONS = [
       [("c0, c1, c2 = r02, r12, r22", "c0, c1, c2 = r00, r10, r20")], APPARENT),
     # --- runner/energy.py: the budget ----------------------------------------------------------
     M("M24", "rotational kinetic energy left out of the budget", "runner/energy.py",
-      [("e += 0.5 * (i[0] * w[0] ** 2 + i[1] * w[1] ** 2 + i[2] * w[2] ** 2)", "e += 0.0")], LOADS),
+      [("e += 0.5 * (i[0] * w[0] ** 2 + i[1] * w[1] ** 2 + i[2] * w[2] ** 2)\n    return e\n",
+        "e += 0.0\n    return e\n")], LOADS),
     M("M25", "gravity's work with the wrong sign", "runner/energy.py",
-      [("gravity = -g * (case.spv.mass", "gravity = g * (case.spv.mass")], LOADS),
+      [("gravity = _potential(case, g, start) - _potential(case, g, end)",
+        "gravity = _potential(case, g, end) - _potential(case, g, start)")], LOADS),
     M("M26", "apparent-mass energy: its non-conservative power added, not subtracted",
       "runner/energy.py",
       [("apparent = (_fluid(end) - _fluid(start)) - (w1[", "apparent = (_fluid(end) - _fluid(start)) + (w1[")],
       LOADS),
     M("M27", "aerodynamic moments' work left out of the drag integral", "runner/forces.py",
-      [("+ p_rot3 + fw1[0] * v1[0] + fw1[1] * v1[1] + fw1[2] * v1[2] + p_rot1)",
-        "+ fw1[0] * v1[0] + fw1[1] * v1[1] + fw1[2] * v1[2])")],
+      [("p_drag = -(fw3[0] * v3[0] + fw3[1] * v3[1] + fw3[2] * v3[2] + p_rot3)",
+        "p_drag = -(fw3[0] * v3[0] + fw3[1] * v3[1] + fw3[2] * v3[2])"),
+       ("p_drag -= fw1[0] * v1[0] + fw1[1] * v1[1] + fw1[2] * v1[2] + p_rot1",
+        "p_drag -= fw1[0] * v1[0] + fw1[1] * v1[1] + fw1[2] * v1[2]")],
       LOADS + NOMINAL),
     # --- runner/contact.py: the wrapped riser's push on the cover -------------------------------
     M("M28", "contact normal force: T (u_out + u_in) instead of T (u_out - u_in)",
@@ -184,8 +188,20 @@ MUTATIONS = [
 ]
 
 
+#: the copy runs the Python force model by default: the mutations edit the readable reference
+#: (runner/forces.py, aero/); the compiled twin (runner/native/forces.c) is held to it by
+#: tests/test_native.py, and tests/test_dynamics.py checks both against the physics
+PYTHON_DEFAULT = ("runner/case.py", '"force_model": Choice(default="native"',
+                  '"force_model": Choice(default="python"')
+
+
 def _apply(src: Path, mut: Mutation) -> str | None:
   """Applies the edits to src/mut.file; returns None, or why it does not apply (stale)."""
+  f, old, new = PYTHON_DEFAULT
+  text = (src / f).read_text()
+  if text.count(old) != 1:
+    return f"{old!r} found {text.count(old)} times in {f}"
+  (src / f).write_text(text.replace(old, new))
   if not mut.edits:
     return None
   p = src / mut.file
