@@ -34,6 +34,7 @@ import numpy as np
 
 from chutedyn.aero import apparent_mass as am
 from chutedyn.runner.forces import BlendedStage, ForceModel
+from chutedyn.runner.triggers import LEVEL_KINDS, pending
 
 SOURCE = Path(__file__).with_name("native") / "forces.c"
 #: no FMA contraction and no fast-math: the arithmetic is the Python reference's, operation by
@@ -750,7 +751,7 @@ class _Loop(ctypes.Structure):
               ("sched_reason", _c_int), ("pad5", _c_int)]
 
 
-_LEVELS = {"altitude_below": 0, "speed_below": 1, "dynamic_pressure_below": 2}
+_LEVELS = {k: i for i, k in enumerate(LEVEL_KINDS)}  # forces.c's level codes
 _UNTRACKED = ("stowed", "mortar", "bag", "released")
 _SNATCH = {"closed": 0, "ties": 1, "rising": 2, "falling": 3}
 _SNATCH_NAMES = ("closed", "ties", "rising", "falling")
@@ -816,22 +817,10 @@ class NativeLoop:
     for s0, n, _ in sim._stroke.values():
       if steps < s0 + n:
         return False
-    times, levels = [], []
-    for trig in seq.triggers:
-      if trig.done:
-        continue
-      e, k = trig.spec, trig.kind
-      if k == "at":
-        times.append(e.at)
-      elif k == "after":
-        t0 = seq.fired.get(e.after)
-        if t0 is not None:
-          times.append(t0 + e.delay)
-      elif k in ("line_stretch", "full_open"):
-        if trig.check(seq, None, None, 0.0) is not None:
-          return False
-      else:
-        levels.append((_LEVELS[k], getattr(e, k)))
+    times, pend_levels, canopy_events = pending(seq)
+    if any(trig.check(seq, None, None, 0.0) is not None for trig in canopy_events):
+      return False
+    levels = [(_LEVELS[k], level) for k, level in pend_levels]
     if seq.end_time is not None:
       times.append(seq.end_time)
     n = len(fm.slots)
@@ -948,20 +937,9 @@ class NativeLoop:
       lp.sched_skip[i] = int(c.phase in ("released", "stowed"))
       lp.sched_snatch[i] = int(c.snatch != "closed")
       lp.sched_slack_t[i] = schedule._slack_t.get(i, -math.inf)
-    times = [] if seq.end_time is None else [seq.end_time]
-    levels = [(0, 0.0)]  # ground impact
-    for trig in seq.triggers:
-      if trig.done:
-        continue
-      e, k = trig.spec, trig.kind
-      if k == "at":
-        times.append(e.at)
-      elif k == "after":
-        t0 = seq.fired.get(e.after)
-        if t0 is not None:
-          times.append(t0 + e.delay)
-      elif k in _LEVELS:
-        levels.append((_LEVELS[k], getattr(e, k)))
+    due, pend_levels, _ = pending(seq)
+    times = ([] if seq.end_time is None else [seq.end_time]) + due
+    levels = [(0, 0.0)] + [(_LEVELS[k], level) for k, level in pend_levels]  # 0: ground impact
     if len(times) > 33 or len(levels) > 9:
       return False
     lp.sched_n_times = len(times)

@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 
-from chutedyn.runner.triggers import _value  # the quantity a level trigger reads
+from chutedyn.runner.triggers import _value, pending  # _value: what a level trigger reads
 
 #: the settled step is refused while |w| dt_settled exceeds this (rad), for either body: half
 #: the plausibility monitor's OMEGA_DT (0.1 rad), where RK4's rotation error per step is below
@@ -200,20 +200,10 @@ class StepSchedule:
     horizon = t + self.settled + self.fine
     if seq.end_time is not None and seq.end_time - 1e-9 <= horizon:
       return True
-    levels = [("altitude_below", 0.0)]  # ground impact
-    for trig in seq.triggers:
-      if trig.done:
-        continue
-      e, k = trig.spec, trig.kind
-      if k == "at":
-        if e.at - 1e-9 <= horizon:
-          return True
-      elif k == "after":
-        t0 = seq.fired.get(e.after)
-        if t0 is not None and t0 + e.delay - 1e-9 <= horizon:
-          return True
-      elif k in ("altitude_below", "speed_below", "dynamic_pressure_below"):
-        levels.append((k, getattr(e, k)))
+    times, levels, _ = pending(seq)
+    if any(due - 1e-9 <= horizon for due in times):
+      return True
+    levels = [("altitude_below", 0.0)] + levels  # ground impact
     prev = self._prev
     reach = LOOKAHEAD_STEPS * self.settled
     for k, level in levels:

@@ -37,6 +37,44 @@ def _value(kind: str, snap: dict) -> float:
   return spv["q"]
 
 
+#: the triggers on a level of the flight state (runner/triggers.py `_value` reads them)
+LEVEL_KINDS = ("altitude_below", "speed_below", "dynamic_pressure_below")
+
+
+def pending(seq) -> tuple[list[float], list[tuple[str, float]], list]:
+  """The triggers of `seq` still to fire, by what decides when: (the times (s) at which the
+  time triggers are due, in trigger order (an `after` whose event has not fired is left out:
+  its time is not known yet); the (kind, level) of the level triggers; the canopy-event
+  triggers (line stretch, full open)). Used by the step-size schedule and the compiled loop,
+  which must stop before any of them."""
+  times, levels, canopy_events = [], [], []
+  for trig in seq.triggers:
+    if trig.done:
+      continue
+    k = trig.kind
+    if k in LEVEL_KINDS:
+      levels.append((k, getattr(trig.spec, k)))
+    elif k in ("line_stretch", "full_open"):
+      canopy_events.append(trig)
+    else:
+      t = due_time(trig, seq)
+      if t is not None:
+        times.append(t)
+  return times, levels, canopy_events
+
+
+def due_time(trig, seq) -> float | None:
+  """The time (s) a time trigger (`at`, or `after` an event that has fired) is due, else None;
+  `trig` has the Trigger's `kind` and `spec`."""
+  e = trig.spec
+  if trig.kind == "at":
+    return e.at
+  if trig.kind == "after":
+    t0 = seq.fired.get(e.after)
+    return None if t0 is None else t0 + e.delay
+  return None
+
+
 @dataclass
 class Trigger:
   """One event of the case: `name`, its validated spec (`spec.action`, `spec.target`, ...)."""
@@ -52,8 +90,7 @@ class Trigger:
     self.kind = next(k for k in ("at", "after", "altitude_below", "speed_below",
                                  "dynamic_pressure_below", "line_stretch", "full_open")
                      if getattr(e, k) not in (None, ""))
-    self.interpolated = self.kind in ("altitude_below", "speed_below", "dynamic_pressure_below",
-                                      "line_stretch", "full_open")
+    self.interpolated = self.kind in LEVEL_KINDS + ("line_stretch", "full_open")
 
   def check(self, seq, snap: dict | None, prev: dict | None, t_next: float,
             initial: bool = False) -> float | None:
@@ -66,13 +103,9 @@ class Trigger:
       initial: True at the check before the first step (t_next = 0).
     """
     e, k = self.spec, self.kind
-    if k == "at":
-      return t_next if t_next >= e.at - EPS_T else None
-    if k == "after":
-      t0 = seq.fired.get(e.after)
-      if t0 is None:
-        return None
-      return t_next if t_next >= t0 + e.delay - EPS_T else None
+    if k in ("at", "after"):
+      due = due_time(self, seq)
+      return t_next if due is not None and t_next >= due - EPS_T else None
     if k in ("line_stretch", "full_open"):
       name = getattr(e, k)
       for c in seq.canopies:
