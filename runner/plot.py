@@ -6,7 +6,8 @@ fire on the x axis), with the phases shaded and the events drawn as labelled ver
 written as NAME.png and NAME.svg in DIR:
   riser_tension     riser tension (kN, or lbf): the peak-hold envelope (the largest tension
                     between samples, runner/peakhold.py) and the sampled value, with the peaks
-                    of the summary marked and labelled with their values
+                    of the summary marked and labelled with their values; each later canopy's
+                    riser (/NAME/riser: a pilot's bridle, a main's riser) as its own peak-hold
   deployment        the same from mortar fire to reefed open (plus 20 %): line stretch, the
                     break-ties, the ripstitch and the snatch
   angles            from line stretch on: SPV angle of attack, riser angle to the SPV axis
@@ -218,6 +219,11 @@ def plot_run(log, out_dir, force_unit: str = "kN") -> list[Path]:
                     {"drawstyle": "steps-pre"}))
     lines.append((*_series(riser, "tension_N", f), "sampled" if held else "riser",
                   {"lw": 0.6, "alpha": 0.7} if held else {}))
+    for topic in sorted(k for k in msgs if k.endswith("/riser") and k != "/riser"):
+      later = msgs[topic]
+      key = "tension_max_N" if later and "tension_max_N" in later[0] else "tension_N"
+      lines.append((*_series(later, key, f), f"{topic.split('/')[1]} riser (peak-hold)",
+                    {"drawstyle": "steps-pre"}))
     marks = _marks(_peaks(meta, riser), f, unit)
     files += _figure(out, "riser_tension", title("riser tension"), f"tension ({unit})", lines,
                      ph, ev, marks=marks)

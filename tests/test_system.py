@@ -363,3 +363,8 @@ def test_later_canopies_have_their_topics_frames_and_scene(tmp_path):
     checked += 1
   assert checked > 10
   assert max(m["cds_m2"] for m in msgs["/pilot/aero"]) > 10 * min(m["cds_m2"] for m in msgs["/pilot/aero"])
+  # the pilot's bridle load is drawn on the riser-tension figure (runner/plot.py)
+  pytest.importorskip("matplotlib")
+  from chutedyn.runner.plot import plot_run
+  plot_run(tmp_path / "out" / "run.mcap", tmp_path / "plots")
+  assert "pilot riser (peak-hold)" in (tmp_path / "plots" / "riser_tension.svg").read_text()
